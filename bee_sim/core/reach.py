@@ -1,0 +1,42 @@
+"""Which flowers a bee can harvest: the one definition of reach (rules 4, 5 and 7).
+
+A bee reaches the flowers at Manhattan distance <= 1: its own cell, the cells above and below
+(rows do not wrap), and the cells just ahead and just behind in its row (columns wrap).
+Every other module that needs reach calls these functions; none re-derives the rule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def column_gap(col_a: np.ndarray, col_b: np.ndarray, grid: int) -> np.ndarray:
+    """Distance between columns on the wrapped row."""
+    gap = np.abs(col_a - col_b)
+    return np.minimum(gap, grid - gap)
+
+
+def in_reach(bee_row: np.ndarray, bee_col: np.ndarray, flower_row: np.ndarray,
+             flower_col: np.ndarray, grid: int) -> np.ndarray:
+    """True where the bee at (bee_row, bee_col) may harvest the flower; broadcasts."""
+    return np.abs(bee_row - flower_row) + column_gap(bee_col, flower_col, grid) <= 1
+
+
+def row_reaches(bee_row: np.ndarray, flower_row: np.ndarray) -> np.ndarray:
+    """True where a bee riding `bee_row` has the flower in reach at some point of each lap.
+
+    A bee visits every column of its row once per lap, so over a lap `in_reach` holds at the
+    column of the flower exactly when the rows differ by at most one.
+    """
+    return np.abs(bee_row - flower_row) <= 1
+
+
+def steps_until_reach(bee_row: np.ndarray, bee_col: np.ndarray, flower_row: np.ndarray,
+                      flower_col: np.ndarray, grid: int) -> np.ndarray:
+    """Steps of forward travel until the flower is in reach (0 if it is now), or -1 if never."""
+    steps = np.full(np.broadcast_shapes(np.shape(bee_row), np.shape(bee_col),
+                                        np.shape(flower_row), np.shape(flower_col)), -1)
+    for ahead in range(grid - 1, -1, -1):  # smallest wins: fill from the far end
+        col = (bee_col + ahead) % grid
+        steps = np.where(in_reach(bee_row, col, flower_row, flower_col, grid), ahead, steps)
+    return steps

@@ -1,0 +1,456 @@
+"""The rules of the bee-foraging world, written once, for B scenarios stepped together.
+
+`World` holds B scenarios of the same shape (grid, bees, flowers, horizon) as arrays with a
+leading batch axis and applies one timestep to all of them with array operations. The single
+environment is the same code with B = 1, so the PettingZoo env, the batched env, the ROS 2
+world node, the MILP check and the renderer all see one set of rules. docs/rules.md explains
+each rule and where the paper left it open.
+
+Order of one step t (the bees act at their step-t positions, then move):
+  1. each active bee's action is checked; an action the rules do not allow counts as invalid
+     and is done as DO_NOTHING;
+  2. every action pays its energy; harvests, offloads and recharges take effect; rewards;
+  3. a bee whose energy fell to E_min fails (cause "energy");
+  4. orphan claims are resolved: the highest score wins, ties to the lower bee id;
+  5. active bees advance one column (wrapping); t <- t + 1;
+  6. bees whose pre-sampled failure step is the new t fail (cause "stochastic");
+  7. the new observation is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..config import Config
+from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
+from .reach import in_reach
+from .scenario import Scenario
+from .score import Score
+
+BEE_FEATURES = ("x", "y", "load", "terminated", "energy", "time")
+FLOWER_FEATURES = ("x", "y", "harvested", "t_min", "t_max", "priority", "hard", "urgency",
+                   "in_reach")
+_HARVESTED, _T_MAX, _URGENCY, _IN_REACH = 2, 4, 7, 8
+
+CAUSE_NONE, CAUSE_STOCHASTIC, CAUSE_ENERGY, CAUSE_LOST = 0, 1, 2, 3
+CAUSES = ("none", "stochastic", "energy", "lost")
+
+
+def urgency(t_max_frac: np.ndarray, now_frac: float) -> np.ndarray:
+    """u_j = 1 - max(0, t_max_j - t) / T (sec. 4.5), from the normalised t_max feature."""
+    return (1.0 - np.maximum(t_max_frac - np.float32(now_frac), 0.0)).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """Every bee's local observation (eq. 1, Table 3), for all B scenarios.
+
+    A bee sees only itself, the time, its own task set and the shared orphan list. Rows of
+    the slot arrays beyond the mask are zero. `task_ids` / `orphan_ids` name the flower in
+    each slot (-1 when empty) for the layers that address flowers by id.
+    """
+    bee: np.ndarray          # (B, N, 6) float32, BEE_FEATURES
+    tasks: np.ndarray        # (B, N, K, 9) float32, FLOWER_FEATURES
+    task_mask: np.ndarray    # (B, N, K) int8
+    orphans: np.ndarray      # (B, N, O, 9) float32, FLOWER_FEATURES (in_reach is per bee)
+    orphan_mask: np.ndarray  # (B, N, O) int8
+    action_mask: np.ndarray  # (B, N, 3 + K) int8, the actions the rules allow now
+    task_ids: np.ndarray     # (B, N, K) int64
+    orphan_ids: np.ndarray   # (B, O) int64
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    reward: np.ndarray       # (B, N) float64, eq. 11 (0 for bees that were not active)
+    acted: np.ndarray        # (B, N) bool, the bees that were active this step
+    failed: np.ndarray       # (B, N) bool, bees that failed during this step
+    invalid: np.ndarray      # (B, N) bool, actions done as DO_NOTHING because not allowed
+    adopted: np.ndarray      # (B, N) int64, orphans each bee adopted this step
+    done: bool               # the horizon is reached (every scenario ends together)
+
+
+class World:
+    """B scenarios under one config, stepped in lockstep."""
+
+    def __init__(self, cfg: Config, scenarios: Sequence[Scenario]):
+        if not scenarios:
+            raise ValueError("World needs at least one scenario")
+        first = scenarios[0]
+        for s in scenarios:
+            if (s.grid, s.n_bees, s.n_flowers, s.horizon) != (first.grid, first.n_bees,
+                                                              first.n_flowers, first.horizon):
+                raise ValueError("a batch needs scenarios of one shape (grid, bees, flowers, "
+                                 "horizon)")
+        self.cfg = cfg
+        self.scenarios = list(scenarios)
+        self.B, self.N, self.M = len(scenarios), first.n_bees, first.n_flowers
+        self.grid, self.horizon = first.grid, first.horizon
+        self.K, self.O = cfg.env.max_tasks, cfg.env.max_orphans
+        self.n_actions = n_actions(self.K)
+        stack = lambda name: np.stack([getattr(s, name) for s in scenarios])  # noqa: E731
+        self.flower_row, self.flower_col = stack("flower_row"), stack("flower_col")
+        self.pollen, self.priority = stack("pollen"), stack("priority")
+        self.t_min, self.t_max, self.hard = stack("t_min"), stack("t_max"), stack("hard")
+        self.bee_row, self.fail_step = stack("bee_row"), stack("fail_step")
+        self._bee_col0, self._owner0 = stack("bee_col"), stack("owner")
+        self._priority_level = np.searchsorted(np.asarray(cfg.flowers.priorities),
+                                               self.priority)
+        self._b = np.arange(self.B)[:, None]           # batch index, broadcasts over (B, N)
+        self._bn = np.arange(self.N)[None, :]          # bee index
+        b = cfg.bee
+        self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
+                               b.cost.harvest], dtype=np.int64)
+        # Static flower features, per flower; gathered into slots at reset and on adoption.
+        g1 = max(self.grid - 1, 1)
+        self._flower_static = np.zeros((self.B, self.M, len(FLOWER_FEATURES)), np.float32)
+        self._flower_static[..., 0] = self.flower_col / g1
+        self._flower_static[..., 1] = self.flower_row / g1
+        self._flower_static[..., 3] = self.t_min / self.horizon
+        self._flower_static[..., 4] = self.t_max / self.horizon
+        self._flower_static[..., 5] = self.priority
+        self._flower_static[..., 6] = self.hard
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> Observation:
+        B, N, M, K = self.B, self.N, self.M, self.K
+        self.t = 0
+        self.bee_col = self._bee_col0.copy()
+        self.energy = np.full((B, N), self.cfg.bee.energy_max, dtype=np.int64)
+        self.load = np.zeros((B, N))
+        self.alive = np.ones((B, N), dtype=bool)
+        self.cause = np.zeros((B, N), dtype=np.int64)
+        self.failed_at = np.full((B, N), -1, dtype=np.int64)
+        self.harvested = np.zeros((B, M), dtype=bool)
+        self.harvested_at = np.full((B, M), -1, dtype=np.int64)
+        self.owner = self._owner0.copy()
+        self.adopted = np.zeros((B, M), dtype=bool)
+        # Task slots: the initial task set in flower-id order; adoptions append.
+        self.task_ids = np.full((B, N, K), -1, dtype=np.int64)
+        self.n_tasks = np.zeros((B, N), dtype=np.int64)
+        self._init_slots()
+        sb, sn, sk, sj = [], [], [], []
+        for bi in range(B):
+            for j in range(M):
+                i = self.owner[bi, j]
+                if self.n_tasks[bi, i] >= K:
+                    raise ValueError(f"scenario {self.scenarios[bi].seed}: bee {i} holds more "
+                                     f"than env.max_tasks={K} flowers; raise env.max_tasks")
+                sb.append(bi), sn.append(i), sk.append(self.n_tasks[bi, i]), sj.append(j)
+                self.n_tasks[bi, i] += 1
+        self._put_slots(np.array(sb, np.int64), np.array(sn, np.int64),
+                        np.array(sk, np.int64), np.array(sj, np.int64))
+        self.stats = {k: np.zeros(B, dtype=np.float64) for k in (
+            "pollen", "pollen_lost", "flowers", "hard_in_window", "invalid", "late_harvests",
+            "orphans", "orphans_adopted", "orphans_harvested", "claims_rejected",
+            "reward")}
+        self.priority_harvested = np.zeros((B, len(self.cfg.flowers.priorities)))
+        self._fail(self.alive & (self.fail_step == 0), CAUSE_STOCHASTIC)
+        self.obs = self._observe()
+        return self.obs
+
+    def _init_slots(self) -> None:
+        """Per-slot copies of the static flower data, so a step gathers from (B, N, K) only."""
+        B, N, K = self.B, self.N, self.K
+        self._slot_filled = np.zeros((B, N, K), dtype=bool)
+        self._slot_static = np.zeros((B, N, K, len(FLOWER_FEATURES)), np.float32)
+        self._slot_t_min = np.zeros((B, N, K), dtype=np.int64)
+        self._slot_t_max = np.full((B, N, K), -1, dtype=np.int64)   # empty: never in window
+        self._slot_hard = np.zeros((B, N, K), dtype=bool)
+        self._slot_harvested = np.zeros((B, N, K), dtype=bool)
+        self._slot_pollen = np.zeros((B, N, K))
+        # in reach of slot k when the bee is at column c: (B, N, grid, K), from in_reach
+        self._slot_reach_at = np.zeros((B, N, self.grid, K), dtype=bool)
+
+    def _put_slots(self, b: np.ndarray, i: np.ndarray, k: np.ndarray, j: np.ndarray) -> None:
+        """Put flower j[e] into slot k[e] of bee i[e] in scenario b[e]."""
+        self.task_ids[b, i, k] = j
+        self._slot_filled[b, i, k] = True
+        self._slot_static[b, i, k] = self._flower_static[b, j]
+        self._slot_t_min[b, i, k] = self.t_min[b, j]
+        self._slot_t_max[b, i, k] = self.t_max[b, j]
+        self._slot_hard[b, i, k] = self.hard[b, j]
+        self._slot_harvested[b, i, k] = self.harvested[b, j]
+        self._slot_pollen[b, i, k] = self.pollen[b, j]
+        cols = np.arange(self.grid)[None, :]
+        self._slot_reach_at[b, i, :, k] = in_reach(self.bee_row[b, i][:, None], cols,
+                                                   self.flower_row[b, j][:, None],
+                                                   self.flower_col[b, j][:, None], self.grid)
+
+    def _fail(self, which: np.ndarray, cause: int) -> None:
+        """Mark bees failed; their unharvested tasks become orphans."""
+        if not which.any():
+            return
+        self.alive &= ~which
+        self.cause[which] = cause
+        self.failed_at[which] = self.t
+        lost = which[self._b, self.owner] & ~self.harvested
+        self.stats["orphans"] += lost.sum(axis=1)
+
+    def orphan_flags(self) -> np.ndarray:
+        """(B, M) True for orphans: unharvested flowers whose owner has failed."""
+        return ~self.harvested & ~self.alive[self._b, self.owner]
+
+    # ------------------------------------------------------------------ step
+
+    def step(self, actions: np.ndarray, claims: np.ndarray | None = None) -> StepResult:
+        """Apply one timestep. `actions` (B, N) ints; `claims` (B, N, O) scores or None."""
+        if self.t >= self.horizon:
+            raise RuntimeError("the episode is over: call reset()")
+        cfg, rw = self.cfg, self.cfg.reward
+        B, N, t, T = self.B, self.N, self.t, self.horizon
+        b = self._b
+        act = _as_actions(actions, (B, N))
+        alive = self.alive
+        energy0, load0 = self.energy, self.load
+
+        # 1. legality ---------------------------------------------------------
+        in_range = (act >= 0) & (act < self.n_actions)
+        is_harvest = in_range & (act >= HARVEST)
+        kind = np.where(is_harvest, HARVEST, act)
+        slot = np.where(is_harvest, act - HARVEST, 0)
+        bn = self._bn
+        target = self.task_ids[b, bn, slot]
+        target_safe = np.maximum(target, 0)
+        ok_harvest = is_harvest & self._slot_reach[b, bn, slot] & ~self._slot_harvested[b, bn, slot]
+        invalid = alive & (~in_range | (is_harvest & ~ok_harvest))
+        kind = np.where(invalid | ~alive, DO_NOTHING, kind)
+        harvesting = kind == HARVEST
+
+        # 2. effects and rewards ----------------------------------------------
+        in_window = (self._slot_t_min[b, bn, slot] <= t) & (t <= self._slot_t_max[b, bn, slot])
+        hard = self._slot_hard[b, bn, slot]
+        success = harvesting & (in_window | ~hard)
+        yield_frac = np.where(in_window, 1.0, cfg.flowers.soft_late_yield)
+        gained = np.where(success, self._slot_pollen[b, bn, slot] * yield_frac, 0.0)
+        stored = np.minimum(gained, cfg.bee.capacity - load0)
+        lost = gained - stored
+
+        energy = np.where(alive, energy0 - self._cost[kind], energy0)
+        recharge, offload = kind == GROOM_RECHARGE, kind == GROOM_OFFLOAD
+        energy = np.where(recharge & (energy > cfg.bee.energy_min), cfg.bee.energy_max, energy)
+        load = np.where(offload, 0.0, load0 + stored)
+
+        e_max, cap = cfg.bee.energy_max, cfg.bee.capacity
+        base = (np.where(success, rw.harvest * yield_frac, 0.0)
+                + np.where(kind == DO_NOTHING, rw.do_nothing, 0.0)
+                + np.where(offload & (load0 >= rw.useful_offload_above * cap), rw.groom, 0.0)
+                + np.where(recharge & (energy0 < rw.useful_recharge_below * e_max), rw.groom, 0.0)
+                + np.where(alive & self._harvestable_now & ~success, rw.missed_harvest, 0.0)
+                + np.where(lost > 0, rw.missed_offload, 0.0)
+                + np.where(alive & (energy0 < rw.low_energy_below * e_max) & ~recharge,
+                           rw.missed_recharge, 0.0))
+        deadline = np.where(success & hard & in_window, rw.hard_deadline, 0.0)
+        reward = (T - t) / T * (base + deadline)
+        reward = np.where(alive, reward, 0.0)
+
+        if success.any():
+            reward += self._cooperation(success, target_safe)
+            eb, en = np.nonzero(success)
+            ef = target_safe[eb, en]
+            self.harvested[eb, ef] = True
+            self.harvested_at[eb, ef] = t
+            self._slot_harvested[eb, en, slot[eb, en]] = True
+            st = self.stats
+            np.add.at(st["flowers"], eb, 1)
+            np.add.at(st["hard_in_window"], eb, (hard & in_window)[eb, en])
+            np.add.at(st["orphans_harvested"], eb, self.adopted[eb, ef])
+            np.add.at(self.priority_harvested, (eb, self._priority_level[eb, ef]), 1)
+        self.stats["pollen"] += stored.sum(axis=1)
+        self.stats["pollen_lost"] += lost.sum(axis=1)
+        self.stats["invalid"] += invalid.sum(axis=1)
+        self.stats["late_harvests"] += (harvesting & ~success).sum(axis=1)
+        self.stats["reward"] += reward.sum(axis=1)
+        self.energy, self.load = energy, load
+
+        # 3. energy failures --------------------------------------------------
+        acted = alive.copy()
+        self._fail(alive & (energy <= cfg.bee.energy_min), CAUSE_ENERGY)
+
+        # 4. orphan claims ----------------------------------------------------
+        adopted = np.zeros((B, N), dtype=np.int64)
+        if claims is not None and self.obs.orphan_mask.any():
+            adopted = self._resolve_claims(np.asarray(claims, dtype=np.float64))
+
+        # 5. move, advance time; 6. scheduled failures ------------------------
+        self.bee_col = np.where(self.alive, (self.bee_col + 1) % self.grid, self.bee_col)
+        self.t = t + 1
+        if self.t < T:
+            self._fail(self.alive & (self.fail_step == self.t), CAUSE_STOCHASTIC)
+        failed = acted & ~self.alive
+
+        # 7. observe ----------------------------------------------------------
+        self.obs = self._observe()
+        return StepResult(reward=reward, acted=acted, failed=failed, invalid=invalid,
+                          adopted=adopted, done=self.t >= T)
+
+    def _cooperation(self, success: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """phi(b_i, f_j) * rho_j of eqs. 8-9 for each successful harvest; not time-decayed."""
+        co = self.cfg.reward.cooperation
+        eb, en = np.nonzero(success)
+        ef = target[eb, en]
+        frow, rho, brow = self.flower_row[eb, ef], self.priority[eb, ef], self.bee_row[eb, en]
+        # other active bees whose trajectory band covers f_j could take it
+        others = (self.alive[eb] & (np.abs(self.bee_row[eb] - frow[:, None]) <= 1)
+                  & (np.arange(self.N)[None, :] != en[:, None])).any(axis=1)
+        # alternatives A_bi: unharvested flowers within +-1 row of the bee's trajectory
+        alt = ~self.harvested[eb] & (np.abs(self.flower_row[eb] - brow[:, None]) <= 1)
+        alt[np.arange(len(ef)), ef] = False
+        has_alt = alt.any(axis=1)
+        min_rho = np.where(alt, self.priority[eb], np.inf).min(axis=1)
+        all_same = np.where(alt, self.priority[eb] == rho[:, None], True).all(axis=1)
+        phi = np.where(others, np.where(rho <= min_rho, co.low, 0.0),
+                       np.where(~has_alt, co.none, np.where(all_same, co.same, co.alt)))
+        out = np.zeros(success.shape)
+        out[eb, en] = phi * rho
+        return out
+
+    def _resolve_claims(self, claims: np.ndarray) -> np.ndarray:
+        """Adopt claimed orphans: best score above the threshold wins, ties to the lower id."""
+        B, N, O = self.B, self.N, self.O
+        if claims.shape != (B, N, O):
+            raise ValueError(f"claims have shape {claims.shape}, expected {(B, N, O)}")
+        envs = np.flatnonzero(self.obs.orphan_mask[:, 0].any(axis=1))  # only where orphans are
+        sub = claims[envs]
+        # NaN compares False, so a NaN score never claims
+        eligible = ((sub > self.cfg.retask.adopt_threshold) & self.alive[envs][..., None]
+                    & (self.obs.orphan_mask[envs, :1, :] > 0))
+        winner = np.where(eligible, sub, -np.inf).argmax(axis=1)  # (E, O): first max = lowest id
+        adopted = np.zeros((B, N), dtype=np.int64)
+        put: list[tuple[int, int, int, int]] = []
+        for e, o in zip(*np.nonzero(eligible.any(axis=1))):
+            bi = envs[e]
+            i, j = winner[e, o], self.obs.orphan_ids[bi, o]
+            if self.n_tasks[bi, i] >= self.K:
+                self.stats["claims_rejected"][bi] += 1
+                continue
+            put.append((bi, i, self.n_tasks[bi, i], j))
+            self.owner[bi, j] = i
+            self.adopted[bi, j] = True
+            self.n_tasks[bi, i] += 1
+            adopted[bi, i] += 1
+            self.stats["orphans_adopted"][bi] += 1
+        if put:
+            self._put_slots(*(np.array(col, dtype=np.int64) for col in zip(*put)))
+        return adopted
+
+    def lose(self, index: int, bees: Sequence[int]) -> None:
+        """Fail bees of scenario `index` between steps (cause "lost": their agent went silent)."""
+        which = np.zeros((self.B, self.N), dtype=bool)
+        which[index, list(bees)] = True
+        self._fail(which & self.alive, CAUSE_LOST)
+        self.obs = self._observe()
+
+    # ------------------------------------------------------------------ observation
+
+    def _observe(self) -> Observation:
+        B, N, O, T, t = self.B, self.N, self.O, self.horizon, self.t
+        b, bn = self._b, self._bn
+        g1 = max(self.grid - 1, 1)
+
+        # own task set
+        reach = self._slot_reach_at[b, bn, self.bee_col]                       # (B, N, K)
+        self._slot_reach = reach
+        harvested = self._slot_harvested
+        tasks = self._slot_static.copy()
+        tasks[..., _HARVESTED] = harvested
+        tasks[..., _URGENCY] = np.where(self._slot_filled,
+                                        urgency(self._slot_static[..., _T_MAX], t / T), 0.0)
+        tasks[..., _IN_REACH] = reach
+        open_ = reach & ~harvested
+        action_mask = np.concatenate(
+            [np.ones((B, N, HARVEST), np.int8), open_.view(np.int8)], axis=2)
+        dead = ~self.alive
+        if dead.any():
+            action_mask[dead] = 0
+            action_mask[dead, DO_NOTHING] = 1
+        # a harvest the bee should not pass up (the missed-harvest penalty of the next step):
+        # in its window, or soft with the window gone (it will never give more than now)
+        in_window = (self._slot_t_min <= t) & (t <= self._slot_t_max)
+        past_soft = (t > self._slot_t_max) & ~self._slot_hard
+        self._harvestable_now = (open_ & (in_window | past_soft)).any(axis=2)
+
+        # shared orphan list: the first O orphans by flower id, built only where there are any
+        flags = self.orphan_flags()
+        orphan_ids = np.full((B, O), -1, dtype=np.int64)
+        orphans = np.zeros((B, N, O, len(FLOWER_FEATURES)), np.float32)
+        orphan_mask = np.zeros((B, N, O), dtype=np.int8)
+        envs = np.flatnonzero(flags.any(axis=1))
+        if envs.size:
+            sub = flags[envs]
+            rank = np.cumsum(sub, axis=1) - 1
+            lb, lj = np.nonzero(sub & (rank < O))
+            ids = np.full((envs.size, O), -1, dtype=np.int64)
+            ids[lb, rank[lb, lj]] = lj
+            filled = ids >= 0
+            safe = np.maximum(ids, 0)
+            eb = envs[:, None]
+            feats = self._flower_static[eb, safe]                                # (E, O, 9)
+            feats[..., _URGENCY] = urgency(feats[..., _T_MAX], t / T)
+            feats[~filled] = 0.0
+            sub_obs = np.repeat(feats[:, None], N, axis=1)                       # (E, N, O, 9)
+            sub_obs[..., _IN_REACH] = in_reach(
+                self.bee_row[envs][..., None], self.bee_col[envs][..., None],
+                self.flower_row[eb, safe][:, None], self.flower_col[eb, safe][:, None],
+                self.grid) & filled[:, None]
+            orphans[envs] = sub_obs
+            orphan_ids[envs] = ids
+            orphan_mask[envs] = filled[:, None]
+
+        bee = np.stack([self.bee_col / g1, self.bee_row / g1, self.load / self.cfg.bee.capacity,
+                        dead, self.energy / self.cfg.bee.energy_max,
+                        np.full((B, N), t / T)], axis=-1).astype(np.float32)
+        return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
+                           orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,
+                           task_ids=self.task_ids.copy(), orphan_ids=orphan_ids)
+
+    # ------------------------------------------------------------------ score
+
+    def score(self, index: int = 0) -> Score:
+        """What the paper's tables report for scenario `index` so far; kept apart from reward."""
+        s, st = self.scenarios[index], {k: v[index] for k, v in self.stats.items()}
+        levels = self._priority_level[index]
+        n_levels = len(self.cfg.flowers.priorities)
+        return Score(
+            pollen=float(st["pollen"]),
+            pollen_available=float(s.pollen.sum()),
+            pollen_lost=float(st["pollen_lost"]),
+            flowers=int(st["flowers"]),
+            flowers_total=self.M,
+            hard_in_window=int(st["hard_in_window"]),
+            hard_total=int(s.hard.sum()),
+            priorities=tuple(self.cfg.flowers.priorities),
+            priority_harvested=tuple(int(x) for x in self.priority_harvested[index]),
+            priority_available=tuple(int(x) for x in np.bincount(levels, minlength=n_levels)),
+            failures_stochastic=int((self.cause[index] == CAUSE_STOCHASTIC).sum()),
+            failures_energy=int((self.cause[index] == CAUSE_ENERGY).sum()),
+            failures_lost=int((self.cause[index] == CAUSE_LOST).sum()),
+            orphans=int(st["orphans"]),
+            orphans_adopted=int(st["orphans_adopted"]),
+            orphans_harvested=int(st["orphans_harvested"]),
+            claims_rejected=int(st["claims_rejected"]),
+            invalid_actions=int(st["invalid"]),
+            late_harvests=int(st["late_harvests"]),
+            unreachable=int(s.unreachable().sum()),
+            reward=float(st["reward"]),
+            steps=self.t,
+        )
+
+
+def _as_actions(actions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Integer actions of the given shape; a value that is not a whole number becomes -1
+    (invalid, so it is done as DO_NOTHING) rather than an exception."""
+    act = np.asarray(actions)
+    if act.shape != shape:
+        raise ValueError(f"actions have shape {act.shape}, expected {shape}")
+    if act.dtype.kind in "iu":
+        return act.astype(np.int64)
+    if act.dtype.kind not in "bf":
+        raise ValueError(f"actions must be numbers, got dtype {act.dtype}")
+    vals = act.astype(np.float64)
+    whole = np.isfinite(vals) & (vals == np.floor(vals)) & (np.abs(vals) < 2**62)
+    return np.where(whole, vals, -1).astype(np.int64)

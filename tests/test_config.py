@@ -1,0 +1,87 @@
+"""Config files: every preset loads; every mistake is one line naming the file and the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bee_sim.config import ConfigError, config_dir, load_config
+
+PRESETS = sorted(p.stem for p in config_dir().glob("*.yaml"))
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_shipped_preset_loads(preset):
+    assert load_config(preset).env.grid >= 3
+
+
+def test_defaults_hold_the_papers_tables(default_cfg):
+    c = default_cfg
+    assert (c.env.grid, c.env.bees, c.env.flowers) == (12, 10, 100)
+    assert (c.bee.energy_max, c.bee.capacity, c.failures.fraction) == (2000, 100, 0.3)
+    assert (c.bee.cost.do_nothing, c.bee.cost.offload, c.bee.cost.recharge,
+            c.bee.cost.harvest) == (1, 5, 5, 10)
+    assert c.flowers.priorities == (0.3, 0.6, 0.99)
+    assert (c.ddqn.lr_worker, c.ddqn.lr_goal, c.ddqn.buffer, c.ddqn.batch) == (3e-5, 1e-3, 50000, 64)
+    assert (c.pg.lr, c.pg.update_interval, c.pg.value_coef, c.pg.entropy_coef) == (0.005, 10, 0.5, 0.01)
+    assert c.training.episodes == 300
+    assert c.evaluation.horizons == tuple(range(100, 1001, 100))
+    assert (c.evaluation.scenarios, c.evaluation.runs) == (10, 3)
+
+
+def test_presets_extend_the_default():
+    assert load_config("all_hard").flowers.hard_fraction == 1.0
+    assert load_config("all_hard").env == load_config().env
+
+
+def test_overrides_apply_and_are_validated():
+    cfg = load_config(None, ["env.grid=20", "flowers.pollen=[5, 9]"])
+    assert cfg.env.grid == 20 and cfg.flowers.pollen == (5, 9)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("env:\n  gird: 12\n", "bad.yaml: env.gird: unknown key"),
+    ("env:\n  grid: twelve\n", "bad.yaml: env.grid: expected an integer, got 'twelve'"),
+    ("env:\n  grid: 1\n", "bad.yaml: env.grid: expected a value >= 3, got 1"),
+    ("flowers:\n  hard_fraction: 1.5\n", "bad.yaml: flowers.hard_fraction: expected a value <= 1.0"),
+    ("env:\n  assignment: nearest\n", "bad.yaml: env.assignment: expected one of reachable, random"),
+    ("bee:\n  cost: 3\n", "bad.yaml: bee.cost: expected a mapping, got 3"),
+    ("env: [1, 2\n", "bad.yaml: line"),
+])
+def test_a_bad_file_is_one_line_naming_file_and_key(tmp_path, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"extends: {config_dir() / 'default.yaml'}\n{text}")
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    message = str(err.value)
+    assert "\n" not in message
+    assert expected in message
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("env.grid=abc", "--set: env.grid: expected an integer"),
+    ("env.nope=1", "--set: env.nope: unknown key"),
+    ("nope.grid=1", "--set: nope: unknown section"),
+    ("env.grid", "expected key=value"),
+    ("env.bees=13", "--set: env.bees: bees start on distinct rows"),
+])
+def test_a_bad_override_names_the_key(override, expected):
+    with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
+        load_config(None, [override])
+
+
+def test_a_missing_file_is_one_line(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_every_default_value_is_in_the_yaml_not_the_code():
+    """The schema has no defaults: a key dropped from default.yaml is an error, not a silent value."""
+    text = (config_dir() / "default.yaml").read_text().replace("  grid: 12", "")
+    path = Path(config_dir()) / "default.yaml"
+    assert "grid: 12" in path.read_text()
+    import yaml
+    from bee_sim.config import from_dict
+    with pytest.raises(ConfigError, match="env.grid: missing"):
+        from_dict(yaml.safe_load(text), "x.yaml")

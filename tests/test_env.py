@@ -1,0 +1,82 @@
+"""The PettingZoo Parallel API: PettingZoo's own checkers, then what they do not cover."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import bee_sim
+from bee_sim.core import generate
+from bee_sim.env import BeeForagingEnv
+
+
+def test_parallel_env_is_importable_from_the_package():
+    env = bee_sim.parallel_env(config="tiny")
+    assert isinstance(env, BeeForagingEnv)
+    assert env.possible_agents == ["bee_0", "bee_1", "bee_2", "bee_3"]
+
+
+@pytest.mark.parametrize("preset", ["tiny", "default"])
+def test_pettingzoo_parallel_api_test_passes(preset):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker reports problems as warnings
+        parallel_api_test(bee_sim.parallel_env(config=preset), num_cycles=1000)
+
+
+def test_pettingzoo_parallel_seed_test_passes():
+    parallel_seed_test(lambda: bee_sim.parallel_env(config="tiny"), num_cycles=200)
+
+
+def test_observations_lie_in_their_spaces_through_an_episode(tiny_cfg):
+    env = bee_sim.parallel_env(config=tiny_cfg)
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        for agent, o in obs.items():
+            assert env.observation_space(agent).contains(o), agent
+        actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
+        claims = {a: rng.random(env.cfg.env.max_orphans) for a in env.agents}
+        obs, *_ = env.step(actions, claims)
+
+
+def test_failed_bees_terminate_and_never_come_back(tiny_cfg):
+    env = bee_sim.parallel_env(config=tiny_cfg)
+    scenario = generate(tiny_cfg, 2)
+    failing = {f"bee_{i}": int(s) for i, s in enumerate(scenario.fail_step)
+               if 0 <= s < scenario.horizon}
+    assert failing, "the tiny preset should schedule failures"
+    env.reset(options={"scenario": scenario})
+    gone = set()
+    t = 0
+    while env.agents:
+        _, _, term, trunc, infos = env.step({a: 0 for a in env.agents})
+        t += 1
+        for agent, done in term.items():
+            if done:
+                gone.add(agent)
+                assert infos[agent]["cause"] in ("stochastic", "energy")
+                if agent in failing:
+                    assert t == failing[agent]
+        assert not gone & set(env.agents)
+    assert set(failing) <= gone
+    assert env.score().failures_stochastic == len(failing)
+
+
+def test_bad_actions_are_counted_not_raised(tiny_cfg):
+    env = bee_sim.parallel_env(config=tiny_cfg)
+    env.reset(seed=0)
+    actions = dict(zip(env.agents, ["harvest", 10**30, -3, 2.5]))
+    _, _, _, _, infos = env.step(actions)
+    assert all(infos[a]["invalid"] for a in actions)
+    assert env.score().invalid_actions == 4
+
+
+def test_reset_on_a_given_scenario_and_the_task_ids(tiny_cfg):
+    env = bee_sim.parallel_env(config=tiny_cfg)
+    scenario = generate(tiny_cfg, 9)
+    env.reset(options={"scenario": scenario})
+    ids = env.task_ids("bee_1")
+    assert sorted(ids[ids >= 0].tolist()) == np.flatnonzero(scenario.owner == 1).tolist()

@@ -1,0 +1,83 @@
+"""The reference policies: legal, local, and greedy clearly better than random."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bee_sim.core import (DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate)
+from bee_sim.episode import run_episode
+from bee_sim.policies import make_policy
+from conftest import hand_scenario
+
+
+@pytest.mark.parametrize("name", ["random", "greedy"])
+def test_policies_never_choose_a_disallowed_action(default_cfg, name):
+    for seed in range(3):
+        r = run_episode(default_cfg, make_policy(name, default_cfg, seed), seed=seed)
+        assert r.score.invalid_actions == 0
+
+
+def test_greedy_beats_random(default_cfg):
+    def mean_pollen(name):
+        return np.mean([run_episode(default_cfg, make_policy(name, default_cfg, s), seed=s)
+                        .score.pollen for s in range(5)])
+    assert mean_pollen("greedy") > 1.3 * mean_pollen("random")
+
+
+def test_greedy_takes_the_earliest_deadline_in_reach(tiny_cfg):
+    flowers = [dict(row=2, col=1, owner=0, t_min=0, t_max=30, priority=0.99),
+               dict(row=1, col=0, owner=0, t_min=0, t_max=10, priority=0.3),
+               dict(row=3, col=0, owner=0, t_min=5, t_max=8, priority=0.99)]  # not yet open
+    world = World(tiny_cfg, [hand_scenario(6, 40, [(2, 0, None)], flowers)])
+    act, _ = make_policy("greedy", tiny_cfg).act(world.obs)
+    assert act[0, 0] == HARVEST + 1
+
+
+def test_greedy_offloads_before_overflow_and_recharges_when_low(tiny_cfg):
+    world = World(tiny_cfg, [hand_scenario(6, 40, [(2, 0, None)], [dict(row=2, col=1, owner=0)])])
+    greedy = make_policy("greedy", tiny_cfg)
+    world.load[0, 0] = 85.0
+    world.obs = world._observe()
+    assert greedy.act(world.obs)[0][0, 0] == GROOM_OFFLOAD
+    world.energy[0, 0] = 100
+    world.obs = world._observe()
+    assert greedy.act(world.obs)[0][0, 0] == GROOM_RECHARGE
+    world.load[0, 0], world.energy[0, 0] = 0.0, 2000
+    world.obs = world._observe()
+    assert greedy.act(world.obs)[0][0, 0] == HARVEST + 0
+    world.step(*greedy.act(world.obs))
+    assert world.harvested[0, 0]
+    assert greedy.act(world.obs)[0][0, 0] == DO_NOTHING  # nothing left in reach
+
+
+def test_greedy_claims_orphans_on_its_trajectory_and_the_nearest_wins(tiny_cfg):
+    bees = [(1, 0, 1), (2, 5, None), (0, 2, None), (5, 0, None)]
+    flowers = [dict(row=1, col=3, owner=0), dict(row=5, col=5, owner=3)]
+    world = World(tiny_cfg, [hand_scenario(6, 40, bees, flowers)])
+    greedy = make_policy("greedy", tiny_cfg)
+    world.step(*greedy.act(world.obs))          # bee 0 fails: flower 0 is an orphan
+    _, claims = greedy.act(world.obs)
+    assert claims[0, 3, 0] == 0.0               # row 5 never reaches row 1
+    assert claims[0, 1, 0] > 0.5 and claims[0, 2, 0] > 0.5
+    world.step(*greedy.act(world.obs))
+    assert world.owner[0, 0] == 2               # bee 2 passes it sooner
+
+
+def test_greedy_adopts_and_harvests_orphans_in_full_episodes(default_cfg):
+    scores = [run_episode(default_cfg, make_policy("greedy", default_cfg), seed=s).score
+              for s in range(5)]
+    assert sum(s.orphans_adopted for s in scores) > 0
+    assert sum(s.orphans_harvested for s in scores) > 0
+
+
+def test_policies_see_only_local_observations(default_cfg):
+    """A bee's action depends on its own observation slice alone."""
+    world = World(default_cfg, [generate(default_cfg, 1)])
+    for name in ("greedy",):
+        policy = make_policy(name, default_cfg)
+        full, _ = policy.act(world.obs)
+        for i in range(world.N):
+            one = type(world.obs)(**{k: (v[:, i:i + 1] if k != "orphan_ids" else v)
+                                     for k, v in world.obs.__dict__.items()})
+            assert policy.act(one)[0][0, 0] == full[0, i]
