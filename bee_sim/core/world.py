@@ -101,6 +101,8 @@ class World:
         self._b = np.arange(self.B)[:, None]           # batch index, broadcasts over (B, N)
         self._bn = np.arange(self.N)[None, :]          # bee index
         b = cfg.bee
+        g1 = max(self.grid - 1, 1)
+        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, self.horizon], float)
         self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
                                b.cost.harvest], dtype=np.int64)
         # Static flower features, per flower; gathered into slots at reset and on adoption.
@@ -149,6 +151,7 @@ class World:
             "orphans", "orphans_adopted", "orphans_harvested", "claims_rejected",
             "reward")}
         self.priority_harvested = np.zeros((B, len(self.cfg.flowers.priorities)))
+        self._any_orphans = False  # skip the orphan list while no scenario has one
         self._fail(self.alive & (self.fail_step == 0), CAUSE_STOCHASTIC)
         self.obs = self._observe()
         return self.obs
@@ -190,6 +193,7 @@ class World:
         self.failed_at[which] = self.t
         lost = which[self._b, self.owner] & ~self.harvested
         self.stats["orphans"] += lost.sum(axis=1)
+        self._any_orphans = self._any_orphans or bool(lost.any())
 
     def orphan_flags(self) -> np.ndarray:
         """(B, M) True for orphans: unharvested flowers whose owner has failed."""
@@ -336,6 +340,7 @@ class World:
             self.stats["orphans_adopted"][bi] += 1
         if put:
             self._put_slots(*(np.array(col, dtype=np.int64) for col in zip(*put)))
+            self._any_orphans = bool(self.orphan_flags().any())
         return adopted
 
     def lose(self, index: int, bees: Sequence[int]) -> None:
@@ -348,9 +353,8 @@ class World:
     # ------------------------------------------------------------------ observation
 
     def _observe(self) -> Observation:
-        B, N, O, T, t = self.B, self.N, self.O, self.horizon, self.t
+        B, N, T, t = self.B, self.N, self.horizon, self.t
         b, bn = self._b, self._bn
-        g1 = max(self.grid - 1, 1)
 
         # own task set
         reach = self._slot_reach_at[b, bn, self.bee_col]                       # (B, N, K)
@@ -375,38 +379,51 @@ class World:
         self._harvestable_now = (open_ & (in_window | past_soft)).any(axis=2)
 
         # shared orphan list: the first O orphans by flower id, built only where there are any
-        flags = self.orphan_flags()
-        orphan_ids = np.full((B, O), -1, dtype=np.int64)
-        orphans = np.zeros((B, N, O, len(FLOWER_FEATURES)), np.float32)
-        orphan_mask = np.zeros((B, N, O), dtype=np.int8)
-        envs = np.flatnonzero(flags.any(axis=1))
-        if envs.size:
-            sub = flags[envs]
-            rank = np.cumsum(sub, axis=1) - 1
-            lb, lj = np.nonzero(sub & (rank < O))
-            ids = np.full((envs.size, O), -1, dtype=np.int64)
-            ids[lb, rank[lb, lj]] = lj
-            filled = ids >= 0
-            safe = np.maximum(ids, 0)
-            eb = envs[:, None]
-            feats = self._flower_static[eb, safe]                                # (E, O, 9)
-            feats[..., _URGENCY] = urgency(feats[..., _T_MAX], t / T)
-            feats[~filled] = 0.0
-            sub_obs = np.repeat(feats[:, None], N, axis=1)                       # (E, N, O, 9)
-            sub_obs[..., _IN_REACH] = in_reach(
-                self.bee_row[envs][..., None], self.bee_col[envs][..., None],
-                self.flower_row[eb, safe][:, None], self.flower_col[eb, safe][:, None],
-                self.grid) & filled[:, None]
-            orphans[envs] = sub_obs
-            orphan_ids[envs] = ids
-            orphan_mask[envs] = filled[:, None]
+        orphan_ids, orphans, orphan_mask = self._orphan_list()
 
-        bee = np.stack([self.bee_col / g1, self.bee_row / g1, self.load / self.cfg.bee.capacity,
-                        dead, self.energy / self.cfg.bee.energy_max,
-                        np.full((B, N), t / T)], axis=-1).astype(np.float32)
+        bee = np.empty((B, N, len(BEE_FEATURES)))
+        bee[..., 0] = self.bee_col
+        bee[..., 1] = self.bee_row
+        bee[..., 2] = self.load
+        bee[..., 3] = dead
+        bee[..., 4] = self.energy
+        bee[..., 5] = t
+        bee = (bee / self._bee_scale).astype(np.float32)  # divide in float64: exact rounding
         return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
                            orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,
                            task_ids=self.task_ids.copy(), orphan_ids=orphan_ids)
+
+    def _orphan_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The shared orphan list: the first O orphans by flower id, per scenario, as each bee
+        sees it (in-reach is per bee). Built only in the scenarios that have orphans."""
+        B, N, O, T, t = self.B, self.N, self.O, self.horizon, self.t
+        orphan_ids = np.full((B, O), -1, dtype=np.int64)
+        orphans = np.zeros((B, N, O, len(FLOWER_FEATURES)), np.float32)
+        orphan_mask = np.zeros((B, N, O), dtype=np.int8)
+        if not self._any_orphans:
+            return orphan_ids, orphans, orphan_mask
+        flags = self.orphan_flags()
+        envs = np.flatnonzero(flags.any(axis=1))
+        sub = flags[envs]
+        rank = np.cumsum(sub, axis=1) - 1
+        lb, lj = np.nonzero(sub & (rank < O))
+        ids = np.full((envs.size, O), -1, dtype=np.int64)
+        ids[lb, rank[lb, lj]] = lj
+        filled = ids >= 0
+        safe = np.maximum(ids, 0)
+        eb = envs[:, None]
+        feats = self._flower_static[eb, safe]                                # (E, O, 9)
+        feats[..., _URGENCY] = urgency(feats[..., _T_MAX], t / T)
+        feats[~filled] = 0.0
+        sub_obs = np.repeat(feats[:, None], N, axis=1)                       # (E, N, O, 9)
+        sub_obs[..., _IN_REACH] = in_reach(
+            self.bee_row[envs][..., None], self.bee_col[envs][..., None],
+            self.flower_row[eb, safe][:, None], self.flower_col[eb, safe][:, None],
+            self.grid) & filled[:, None]
+        orphans[envs] = sub_obs
+        orphan_ids[envs] = ids
+        orphan_mask[envs] = filled[:, None]
+        return orphan_ids, orphans, orphan_mask
 
     # ------------------------------------------------------------------ score
 
