@@ -26,6 +26,7 @@ import numpy as np
 
 from ..config import Config
 from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
+from .claims import NO_WINNER, resolve_claims
 from .reach import in_reach
 from .scenario import Scenario
 from .score import Score
@@ -70,6 +71,14 @@ class StepResult:
     invalid: np.ndarray      # (B, N) bool, actions done as DO_NOTHING because not allowed
     adopted: np.ndarray      # (B, N) int64, orphans each bee adopted this step
     done: bool               # the horizon is reached (every scenario ends together)
+
+
+@dataclass(frozen=True, eq=False)
+class PendingStep:
+    """A step between `begin_step` and `end_step`."""
+    reward: np.ndarray
+    acted: np.ndarray
+    invalid: np.ndarray
 
 
 class World:
@@ -151,6 +160,7 @@ class World:
             "orphans", "orphans_adopted", "orphans_harvested", "claims_rejected",
             "reward")}
         self.priority_harvested = np.zeros((B, len(self.cfg.flowers.priorities)))
+        self._pending = False
         self._any_orphans = False  # skip the orphan list while no scenario has one
         self._fail(self.alive & (self.fail_step == 0), CAUSE_STOCHASTIC)
         self.obs = self._observe()
@@ -203,8 +213,18 @@ class World:
 
     def step(self, actions: np.ndarray, claims: np.ndarray | None = None) -> StepResult:
         """Apply one timestep. `actions` (B, N) ints; `claims` (B, N, O) scores or None."""
+        return self.end_step(self.begin_step(actions), claims=claims)
+
+    def begin_step(self, actions: np.ndarray) -> "PendingStep":
+        """Phases 1-3 of a step: actions, energy, rewards, energy failures.
+
+        A distributed world stops here to have the orphan claims settled elsewhere (by the
+        retask node, with `resolve_claims`) and then calls `end_step` with the winners.
+        """
         if self.t >= self.horizon:
             raise RuntimeError("the episode is over: call reset()")
+        if self._pending:
+            raise RuntimeError("begin_step called twice without end_step")
         cfg, rw = self.cfg, self.cfg.reward
         B, N, t, T = self.B, self.N, self.t, self.horizon
         b = self._b
@@ -275,10 +295,36 @@ class World:
         acted = alive.copy()
         self._fail(alive & (energy <= cfg.bee.energy_min), CAUSE_ENERGY)
 
+        self._pending = True
+        return PendingStep(reward=reward, acted=acted, invalid=invalid)
+
+    def claim_context(self) -> tuple[np.ndarray, np.ndarray]:
+        """(active (B, N), listed (B, O)): who may adopt and which orphan slots are open, as
+        `resolve_claims` needs them, between `begin_step` and `end_step`."""
+        return self.alive.copy(), self.obs.orphan_mask[:, 0, :] > 0
+
+    def end_step(self, pending: "PendingStep", claims: np.ndarray | None = None,
+                 winners: np.ndarray | None = None) -> StepResult:
+        """Phases 4-7: adopt orphans (from claims, or winners already resolved), move, observe.
+
+        `winners` (B, O) is the bee per orphan slot of the observation or -1, as returned
+        by `resolve_claims`; give `claims` or `winners`, not both.
+        """
+        if not self._pending:
+            raise RuntimeError("end_step without begin_step")
+        B, N, T, t = self.B, self.N, self.horizon, self.t
+        acted = pending.acted
         # 4. orphan claims ----------------------------------------------------
         adopted = np.zeros((B, N), dtype=np.int64)
         if claims is not None and self.obs.orphan_mask.any():
-            adopted = self._resolve_claims(np.asarray(claims, dtype=np.float64))
+            claims = np.asarray(claims, dtype=np.float64)
+            if claims.shape != (B, N, self.O):
+                raise ValueError(f"claims have shape {claims.shape}, expected {(B, N, self.O)}")
+            winners = resolve_claims(claims, *self.claim_context(),
+                                     self.cfg.retask.adopt_threshold)
+        if winners is not None:
+            adopted = self._adopt(np.asarray(winners, dtype=np.int64))
+        self._pending = False
 
         # 5. move, advance time; 6. scheduled failures ------------------------
         self.bee_col = np.where(self.alive, (self.bee_col + 1) % self.grid, self.bee_col)
@@ -289,8 +335,8 @@ class World:
 
         # 7. observe ----------------------------------------------------------
         self.obs = self._observe()
-        return StepResult(reward=reward, acted=acted, failed=failed, invalid=invalid,
-                          adopted=adopted, done=self.t >= T)
+        return StepResult(reward=pending.reward, acted=acted, failed=failed,
+                          invalid=pending.invalid, adopted=adopted, done=self.t >= T)
 
     def _cooperation(self, success: np.ndarray, target: np.ndarray) -> np.ndarray:
         """phi(b_i, f_j) * rho_j of eqs. 8-9 for each successful harvest; not time-decayed."""
@@ -313,22 +359,20 @@ class World:
         out[eb, en] = phi * rho
         return out
 
-    def _resolve_claims(self, claims: np.ndarray) -> np.ndarray:
-        """Adopt claimed orphans: best score above the threshold wins, ties to the lower id."""
+    def _adopt(self, winners: np.ndarray) -> np.ndarray:
+        """Give each orphan slot with a winner to that bee; a full task set drops the claim."""
         B, N, O = self.B, self.N, self.O
-        if claims.shape != (B, N, O):
-            raise ValueError(f"claims have shape {claims.shape}, expected {(B, N, O)}")
-        envs = np.flatnonzero(self.obs.orphan_mask[:, 0].any(axis=1))  # only where orphans are
-        sub = claims[envs]
-        # NaN compares False, so a NaN score never claims
-        eligible = ((sub > self.cfg.retask.adopt_threshold) & self.alive[envs][..., None]
-                    & (self.obs.orphan_mask[envs, :1, :] > 0))
-        winner = np.where(eligible, sub, -np.inf).argmax(axis=1)  # (E, O): first max = lowest id
+        if winners.shape != (B, O):
+            raise ValueError(f"winners have shape {winners.shape}, expected {(B, O)}")
+        active, listed = self.claim_context()
+        named = winners != NO_WINNER
+        may = listed & (winners < N) & np.take_along_axis(active, np.clip(winners, 0, N - 1), 1)
+        if (named & ~may).any() or (winners < NO_WINNER).any():
+            raise ValueError("winners name a bee that may not adopt, or a slot with no orphan")
         adopted = np.zeros((B, N), dtype=np.int64)
         put: list[tuple[int, int, int, int]] = []
-        for e, o in zip(*np.nonzero(eligible.any(axis=1))):
-            bi = envs[e]
-            i, j = winner[e, o], self.obs.orphan_ids[bi, o]
+        for bi, o in zip(*np.nonzero(winners != NO_WINNER)):
+            i, j = winners[bi, o], self.obs.orphan_ids[bi, o]
             if self.n_tasks[bi, i] >= self.K:
                 self.stats["claims_rejected"][bi] += 1
                 continue
