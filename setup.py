@@ -9,11 +9,12 @@ PACKAGE = "bee_sim"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.core", "bee_agents", "bee_retask"],
+    packages=[PACKAGE, f"{PACKAGE}.core", f"{PACKAGE}.ros", "bee_agents", "bee_retask"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        ("bin", ["scripts/ros2", "scripts/bee-sim"]),
     ],
     python_requires=">=3.10",
     install_requires=["numpy", "PyYAML", "pillow", "gymnasium", "pettingzoo"],

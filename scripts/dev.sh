@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# One entry point for a fresh machine: it builds .venv (pinned packages) when needed, then
-#   scripts/dev.sh demo  [args]   run the main job: a greedy episode, score printed, GIF written
-#   scripts/dev.sh test  [args]   run the test suite
-#   scripts/dev.sh bench [name]   run the benchmarks (JSON on stdout)
-#   scripts/dev.sh env            only build the environment
+# One entry point for a fresh machine. It builds what is missing, then runs:
+#   scripts/dev.sh demo  [args]   the main job: `ros2 run bee_sim world` (a full distributed episode)
+#   scripts/dev.sh test  [args]   the test suite
+#   scripts/dev.sh bench [name]   the benchmarks (JSON on stdout)
+#   scripts/dev.sh shell          a shell with the workspace sourced
+# What it builds, each step only when needed: .venv with the pinned packages of requirements.txt
+# (ROS 2 Jazzy from PyPI wheels among them), then the colcon workspace (build/, install/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -12,35 +14,52 @@ PY=$(command -v python3.11 || command -v python3)
 
 ensure_env() {
   local stamp
-  stamp="$VENV/.bee_sim-$(cat requirements.txt setup.py | sha256sum | cut -c1-16)"
+  stamp="$VENV/.bee_sim-$(cat requirements.txt scripts/fix_ros_wheels.sh | sha256sum | cut -c1-16)"
   [ -f "$stamp" ] && return 0
-  echo "== setting up $VENV (once; pinned packages from requirements.txt)" >&2
+  echo "== setting up $VENV (once): pinned packages from requirements.txt" >&2
   [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e .
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt 2>&1 \
+    | grep -v "is ignored: it is neither a file nor a directory" >&2 || true
+  "$VENV/bin/python" -c "import rclpy, numpy, pettingzoo, mcap_ros2" \
+    || { echo "dev.sh: the package install failed (see above)" >&2; exit 1; }
+  scripts/fix_ros_wheels.sh "$VENV"
   rm -f "$VENV"/.bee_sim-*
   touch "$stamp"
+}
+
+ensure_build() {
+  export PATH="$VENV/bin:$PATH" AMENT_PREFIX_PATH="$VENV"
+  if ! colcon build --symlink-install --base-paths . msg_schemas \
+        --event-handlers console_cohesion- summary- status- terminal_title- \
+        > build.log 2>&1; then
+    tail -40 build.log >&2
+    echo "dev.sh: colcon build failed; the full log is in build.log" >&2
+    exit 1
+  fi
+  set +u
+  # shellcheck disable=SC1091
+  source install/setup.bash
+  set -u
 }
 
 cmd=${1:-}
 [ $# -gt 0 ] && shift
 case "$cmd" in
-  env)
-    ensure_env ;;
   demo)
-    ensure_env
+    ensure_env; ensure_build
     mkdir -p out
-    exec "$VENV/bin/bee-sim" episode --policy greedy --seed 7 --render out/episode.gif "$@" ;;
+    exec ros2 run bee_sim world --record out/run.mcap --render out/episode.gif "$@" ;;
   test)
-    ensure_env
-    exec "$VENV/bin/python" -m pytest -q tests "$@" ;;
+    ensure_env; ensure_build
+    exec python -m pytest -q tests "$@" ;;
   bench)
-    ensure_env
-    if [ $# -gt 0 ]; then
-      exec "$VENV/bin/python" "bench/$1.py" "${@:2}"
-    fi
-    for b in bench/*.py; do "$VENV/bin/python" "$b"; done ;;
+    ensure_env; ensure_build
+    if [ $# -gt 0 ]; then exec python "bench/$1.py" "${@:2}"; fi
+    for b in bench/*.py; do python "$b"; done ;;
+  shell)
+    ensure_env; ensure_build
+    exec bash -i ;;
   *)
-    sed -n '2,7p' "$0" >&2
+    sed -n '2,8p' "$0" >&2
     exit 2 ;;
 esac

@@ -1,0 +1,106 @@
+"""Between the core's arrays and the service's messages; no rule of the world lives here."""
+
+from __future__ import annotations
+
+import array
+import json
+
+import numpy as np
+import yaml
+
+from bee_interfaces.msg import (BeeObservation, EpisodeSummary, Flower, Scenario as ScenarioMsg)
+
+from ..config import Config, from_dict
+from ..core import Observation, Scenario, Score
+
+
+def _f32(values: np.ndarray) -> array.array:
+    return array.array("f", np.ascontiguousarray(values, dtype=np.float32).tobytes())
+
+
+def _i32(values: np.ndarray) -> array.array:
+    return array.array("i", np.ascontiguousarray(values, dtype=np.int32).tobytes())
+
+
+def _u8(values: np.ndarray) -> array.array:
+    return array.array("B", np.ascontiguousarray(values, dtype=np.uint8).tobytes())
+
+
+# ---------------------------------------------------------------- scenario
+
+def scenario_to_msg(scenario: Scenario, cfg: Config, policy: str) -> ScenarioMsg:
+    s = scenario
+    flowers = [Flower(id=j, row=int(s.flower_row[j]), col=int(s.flower_col[j]),
+                      pollen=float(s.pollen[j]), priority=float(s.priority[j]),
+                      t_min=int(s.t_min[j]), t_max=int(s.t_max[j]), hard=bool(s.hard[j]),
+                      owner=int(s.owner[j])) for j in range(s.n_flowers)]
+    return ScenarioMsg(seed=int(s.seed), grid=s.grid, horizon=s.horizon, flowers=flowers,
+                       bee_row=_i32(s.bee_row), bee_col=_i32(s.bee_col),
+                       fail_step=_i32(s.fail_step), config_yaml=yaml.safe_dump(cfg.to_dict()),
+                       policy=policy)
+
+
+def scenario_from_msg(msg: ScenarioMsg) -> tuple[Scenario, Config]:
+    """The scenario and config a recording or a late joiner needs to rebuild the run."""
+    fl = msg.flowers
+    scenario = Scenario.from_dict({
+        "version": 1, "seed": msg.seed, "grid": msg.grid, "horizon": msg.horizon,
+        "flower_row": [f.row for f in fl], "flower_col": [f.col for f in fl],
+        "pollen": [f.pollen for f in fl], "priority": [f.priority for f in fl],
+        "t_min": [f.t_min for f in fl], "t_max": [f.t_max for f in fl],
+        "hard": [f.hard for f in fl], "owner": [f.owner for f in fl],
+        "bee_row": list(msg.bee_row), "bee_col": list(msg.bee_col),
+        "fail_step": list(msg.fail_step)})
+    cfg = from_dict(yaml.safe_load(msg.config_yaml), "<scenario message>")
+    return scenario, cfg
+
+
+# ---------------------------------------------------------------- observation
+
+def observation_to_msg(obs: Observation, bee: int, step: int, resend: bool = False,
+                       index: int = 0) -> BeeObservation:
+    b, i = index, bee
+    return BeeObservation(
+        step=step, bee=bee, bee_state=_f32(obs.bee[b, i]), task_ids=_i32(obs.task_ids[b, i]),
+        tasks=_f32(obs.tasks[b, i]), task_mask=_u8(obs.task_mask[b, i]),
+        orphan_ids=_i32(obs.orphan_ids[b]), orphans=_f32(obs.orphans[b, i]),
+        orphan_mask=_u8(obs.orphan_mask[b, i]), action_mask=_u8(obs.action_mask[b, i]),
+        resend=resend)
+
+
+def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) -> Observation:
+    """One bee's observation as a (1, 1, ...) batch, the shape every policy takes.
+
+    Raises ValueError if the arrays do not have the sizes the config promises.
+    """
+    K, O = max_tasks, max_orphans
+    def arr(field, dtype, shape):
+        data = np.frombuffer(getattr(msg, field), dtype=dtype)
+        if data.size != int(np.prod(shape)):
+            raise ValueError(f"observation.{field} has {data.size} values, expected "
+                             f"{int(np.prod(shape))}")
+        return data.reshape(shape).copy()
+    nf = 9
+    return Observation(
+        bee=arr("bee_state", np.float32, (1, 1, 6)),
+        tasks=arr("tasks", np.float32, (1, 1, K, nf)),
+        task_mask=arr("task_mask", np.uint8, (1, 1, K)).astype(np.int8),
+        orphans=arr("orphans", np.float32, (1, 1, O, nf)),
+        orphan_mask=arr("orphan_mask", np.uint8, (1, 1, O)).astype(np.int8),
+        action_mask=arr("action_mask", np.uint8, (1, 1, 3 + K)).astype(np.int8),
+        task_ids=arr("task_ids", np.int32, (1, 1, K)).astype(np.int64),
+        orphan_ids=arr("orphan_ids", np.int32, (1, O)).astype(np.int64))
+
+
+# ---------------------------------------------------------------- summary
+
+def summary_msg(score: Score, seed: int, policy: str, complete: bool, late: int,
+                rejected: int) -> EpisodeSummary:
+    return EpisodeSummary(
+        seed=int(seed), steps=score.steps, complete=complete, policy=policy,
+        pollen=score.pollen, pollen_available=score.pollen_available,
+        efficiency=score.efficiency, flowers=score.flowers, flowers_total=score.flowers_total,
+        hd_percent=score.hd_percent, failures=score.failures, failures_lost=score.failures_lost,
+        orphans=score.orphans, orphans_adopted=score.orphans_adopted,
+        invalid_actions=score.invalid_actions, late_actions=late, rejected_messages=rejected,
+        score_json=json.dumps(score.to_dict()))

@@ -1,0 +1,87 @@
+"""The topic and QoS contract of the service, in one place (docs/ros.md explains it).
+
+Every node and the recorder take names, types and QoS from here, so the contract cannot drift
+between publisher and subscriber.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rclpy.duration import Duration
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+PREFIX = "/bee_sim"
+LEASE = Duration(seconds=1.0)  # a silent peer is reported within a second
+
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE,
+                      liveliness=LivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=LEASE)
+SIGNALS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                  reliability=ReliabilityPolicy.RELIABLE,
+                  durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str          # ROS type name, e.g. "bee_interfaces/msg/Scenario"
+    qos: QoSProfile
+    publisher: str
+    subscribers: str
+
+    def msg_class(self):
+        package, _, name = self.type.split("/")
+        module = __import__(f"{package}.msg", fromlist=[name])
+        return getattr(module, name)
+
+
+SCENARIO = Topic(f"{PREFIX}/scenario", "bee_interfaces/msg/Scenario", LATCHED,
+                 "world", "agents, retask, recorders")
+HELLO = Topic(f"{PREFIX}/hello", "bee_interfaces/msg/AgentHello", SIGNALS, "agents", "world")
+FAILURES = Topic(f"{PREFIX}/failures", "bee_interfaces/msg/FailureEvent", EVENTS,
+                 "world", "retask, recorders")
+ORPHANS = Topic(f"{PREFIX}/orphans", "bee_interfaces/msg/OrphanList", LATCHED,
+                "retask", "observers, recorders")
+CLAIMS = Topic(f"{PREFIX}/claims", "bee_interfaces/msg/OrphanClaim", SIGNALS,
+               "agents", "retask")
+CLAIM_WINDOW = Topic(f"{PREFIX}/claim_window", "bee_interfaces/msg/ClaimWindow", SIGNALS,
+                     "world", "retask")
+ASSIGNMENTS = Topic(f"{PREFIX}/assignments", "bee_interfaces/msg/OrphanAssignment", SIGNALS,
+                    "retask", "world")
+SUMMARY = Topic(f"{PREFIX}/summary", "bee_interfaces/msg/EpisodeSummary", LATCHED,
+                "world", "anyone")
+STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", SIGNALS,
+              "world", "recorders, replay")
+MARKERS = Topic(f"{PREFIX}/markers", "visualization_msgs/msg/MarkerArray", VIEW,
+                "world", "RViz, Foxglove")
+
+
+def observation(bee: int) -> Topic:
+    return Topic(f"{PREFIX}/bee_{bee}/observation", "bee_interfaces/msg/BeeObservation",
+                 LOCKSTEP, "world", f"agent {bee}")
+
+
+def action(bee: int) -> Topic:
+    return Topic(f"{PREFIX}/bee_{bee}/action", "bee_interfaces/msg/BeeAction", LOCKSTEP,
+                 f"agent {bee}", "world")
+
+
+def all_topics(n_bees: int) -> list[Topic]:
+    """Every topic of an episode with n_bees bees, as the recorder writes them."""
+    shared = [SCENARIO, HELLO, FAILURES, ORPHANS, CLAIMS, CLAIM_WINDOW, ASSIGNMENTS, STEPS,
+              SUMMARY, MARKERS]
+    per_bee = [t for i in range(n_bees) for t in (observation(i), action(i))]
+    return shared + per_bee

@@ -1,0 +1,5 @@
+# The world asks the retask node to settle this step's claims.
+uint32 step
+int32[] orphans       # the orphan list of this step, by slot (-1 where empty)
+uint32[] active       # bees that may adopt (after this step's energy failures)
+uint32[] claimers     # bees that said they claimed; the retask node waits for their claims

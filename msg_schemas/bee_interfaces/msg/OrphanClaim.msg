@@ -1,0 +1,5 @@
+# A bee asks to adopt orphans: a score above retask.adopt_threshold is a claim.
+uint32 step
+uint32 bee
+int32[] flowers
+float64[] scores      # float64, so ties are settled exactly as in process
