@@ -1,0 +1,55 @@
+"""Shared mechanics of the service's processes: spinning with deadlines, clean exits."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+
+def make_executor(node):
+    """The EventsExecutor, driven by spin_once: about 3x the steps/s of the default."""
+    from rclpy.experimental import EventsExecutor
+    executor = EventsExecutor()
+    executor.add_node(node)
+    return executor
+
+
+def spin_until(executor, done: Callable[[], bool], timeout: float, tick: float = 0.01,
+               on_tick: Callable[[], None] | None = None) -> bool:
+    """Run callbacks until `done()` or `timeout` seconds pass; True if done."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        executor.spin_once(timeout_sec=min(tick, left))
+        if on_tick is not None:
+            on_tick()
+    return True
+
+
+def sigterm_as_interrupt() -> None:
+    """Let SIGTERM end a process the way Ctrl-C does (KeyboardInterrupt, then cleanup)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_main(body: Callable[[], int]) -> int:
+    """`main()` as in ros2/examples: Ctrl-C and an external shutdown end quietly."""
+    try:
+        return body()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if rclpy.ok():
+            rclpy.try_shutdown()
+
+
+def log(prefix: str, text: str) -> None:
+    print(f"[{prefix}] {text}", file=sys.stderr, flush=True)
