@@ -17,7 +17,7 @@ from .policies import Policy
 class EpisodeResult:
     scenario: Scenario
     score: Score
-    actions: np.ndarray                  # (T, N) int64: what each bee chose (active or not)
+    actions: np.ndarray                  # (T, N) int64: the action applied (0 where a bee did not act)
     rewards: np.ndarray                  # (T, N) float64
     adoptions: list[tuple[int, int, int]] = field(default_factory=list)  # (step, bee, flower)
 
@@ -46,7 +46,7 @@ def run_episode(cfg: Config, policy: Policy, seed: int | None = None, *,
         act, claims = policy.act(world.obs)
         owner_before = world.owner.copy()
         res = world.step(act, claims)
-        actions[t], rewards[t] = act[0], res.reward[0]
+        actions[t], rewards[t] = np.where(res.acted[0], act[0], 0), res.reward[0]
         if res.adopted.any():
             for j in np.flatnonzero(world.owner[0] != owner_before[0]):
                 adoptions.append((t, int(world.owner[0, j]), int(j)))

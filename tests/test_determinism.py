@@ -53,7 +53,7 @@ def test_replaying_recorded_actions_reproduces_the_episode():
     world = World(cfg, [r.scenario])
     for t in range(cfg.env.horizon):
         act, claims = policy.act(world.obs)
-        np.testing.assert_array_equal(act[0], r.actions[t])
         res = world.step(act, claims)
+        np.testing.assert_array_equal(np.where(res.acted[0], act[0], 0), r.actions[t])
         np.testing.assert_array_equal(res.reward[0], r.rewards[t])
     assert world.score(0) == r.score

@@ -26,7 +26,7 @@ from ..core import HARVEST
 from ..policies import make_policy
 from . import topics
 from .convert import observation_from_msg, scenario_from_msg
-from .node_util import log, make_executor, run_main
+from .node_util import PeerLiveliness, log, make_executor, run_main
 
 
 class AgentNode(Node):
@@ -39,8 +39,7 @@ class AgentNode(Node):
         self.world_timeout = world_timeout
         self.last_step = -1
         self.cached: tuple[BeeAction, OrphanClaim | None] | None = None
-        self.world_seen = False
-        self.world_gone = False
+        self.world = PeerLiveliness()
         self.last_heard = time.monotonic()
 
         self.pub_action = self.create_publisher(BeeAction, topics.action(bee).name,
@@ -52,7 +51,7 @@ class AgentNode(Node):
         obs = topics.observation(bee)
         self.create_subscription(obs.msg_class(), obs.name, self.on_observation, obs.qos,
                                  event_callbacks=SubscriptionEventCallbacks(
-                                     liveliness=self.on_world_liveliness))
+                                     liveliness=self.world.on_change))
         self.hello_timer = self.create_timer(0.5, self.say_hello)
 
     # ------------------------------------------------------------------ start-up
@@ -65,7 +64,6 @@ class AgentNode(Node):
         self.policy = make_policy(name, self.cfg, seed=int(msg.seed))
         self.policy.reset(int(msg.seed))
         self.policy_name = name
-        self.world_seen = True
         self.last_heard = time.monotonic()
         self.say_hello()
 
@@ -74,12 +72,6 @@ class AgentNode(Node):
             self.pub_hello.publish(AgentHello(role="agent", bee=self.bee, pid=os.getpid(),
                                               host=socket.gethostname(),
                                               policy=self.policy_name))
-
-    def on_world_liveliness(self, info) -> None:
-        if info.alive_count > 0:
-            self.world_seen = True
-        elif self.world_seen:
-            self.world_gone = True  # the world's publisher stopped asserting liveliness
 
     # ------------------------------------------------------------------ steps
 
@@ -135,11 +127,10 @@ def main(argv: list[str] | None = None) -> int:
             while rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
                 silent = time.monotonic() - node.last_heard
-                if node.world_gone or (node.world_seen and node.last_step >= 0
-                                       and silent > args.world_timeout):
+                if node.world.gone or (node.last_step >= 0 and silent > args.world_timeout):
                     log(f"bee {args.bee}", "the world is gone; exiting")
                     return 0
-                if not node.world_seen and time.monotonic() - started > args.startup_timeout:
+                if node.policy is None and time.monotonic() - started > args.startup_timeout:
                     log(f"bee {args.bee}", f"no world after {args.startup_timeout:.0f} s; exiting")
                     return 1
         finally:

@@ -50,7 +50,7 @@ def _summary_lines(rec: Recording) -> list[str]:
 def describe(rec: Recording) -> str:
     """The text `inspect` prints."""
     total = sum(info.count for info in rec.topics.values())
-    state = ("truncated (read up to the last whole chunk)" if rec.truncated else "complete")
+    state = "truncated: read up to its last whole chunk" if rec.truncated else "complete"
     lines = [f"file:      {rec.path} ({state})",
              f"duration:  {rec.duration_ns / 1e9:.3f} s, {total} messages",
              "topics:"]
@@ -70,6 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(describe(read_recording(args.recording)))
     except RecordingError as exc:
         print(f"inspect: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - e.g. a message that does not deserialize
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"inspect: {args.recording}: cannot read: {first}", file=sys.stderr)
         return 2
     return 0
 

@@ -53,3 +53,26 @@ def run_main(body: Callable[[], int]) -> int:
 
 def log(prefix: str, text: str) -> None:
     print(f"[{prefix}] {text}", file=sys.stderr, flush=True)
+
+
+class PeerLiveliness:
+    """Whether a peer's publisher is alive, from a subscription's liveliness events.
+
+    Seen from the moment the publisher matches; gone only after liveliness has been lost for
+    `grace` seconds, because a busy machine can let a lease lapse and recover.
+    """
+
+    def __init__(self, grace: float = 1.0):
+        self.grace = grace
+        self.seen = False
+        self.lost_since: float | None = None
+
+    def on_change(self, info) -> None:
+        if info.alive_count > 0:
+            self.seen, self.lost_since = True, None
+        elif self.seen and self.lost_since is None:
+            self.lost_since = time.monotonic()
+
+    @property
+    def gone(self) -> bool:
+        return self.lost_since is not None and time.monotonic() - self.lost_since > self.grace

@@ -3,7 +3,7 @@
 `Recorder` writes what `ros2 bag record -s mcap` would: profile "ros2", one "ros2msg" schema
 per type (the .msg text with its dependencies appended), "cdr" channels carrying the topic's
 offered QoS as rosbag2's YAML, and rclpy's own CDR bytes. Chunks are small and go straight to
-the OS when they close, and latched topics (scenario, summary) close their chunk at once, so a
+the OS when they close, and the scenario and the summary close their chunk at once, so a
 SIGKILLed run keeps its scenario and every finished chunk.
 
 `read_recording` walks the file record by record with each record's length prefix, so a cut
@@ -46,6 +46,8 @@ LIBRARY = "bee_sim-recorder"
 SEP = "=" * 80
 # rmw's RMW_DURATION_INFINITE, which is what rosbag2 records for an unset duration
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
+# written once per run and needed to read the rest: each closes its chunk at once
+_FLUSH_AFTER = {contract.SCENARIO.name, contract.SUMMARY.name}
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}
 
@@ -195,7 +197,7 @@ class Recorder:
     """Writes messages of the given topics to one MCAP file; thread-safe.
 
     `write(topic, msg)` takes a message object or CDR bytes (e.g. from a raw subscription).
-    Messages of latched topics close the chunk immediately (see the module docstring).
+    The scenario and the summary close their chunk at once (see the module docstring).
     """
 
     def __init__(self, path: str | os.PathLike, topics: Iterable[Topic],
@@ -209,7 +211,6 @@ class Recorder:
         self._lock = threading.Lock()
         self._closed = False
         self._channels: dict[str, int] = {}
-        self._latched: set[str] = set()
         self._sequence: dict[str, int] = {}
         schemas: dict[str, int] = {}
         for topic in topics:
@@ -224,8 +225,7 @@ class Recorder:
                 schema_id=schemas[topic.type],
                 metadata={"offered_qos_profiles": qos_to_yaml(topic.qos)})
             self._sequence[topic.name] = 0
-            if topic.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and topic.qos.depth == 1:
-                self._latched.add(topic.name)
+        self._flush_after = _FLUSH_AFTER & set(self._channels)
 
     def write(self, topic_name: str, msg: Any, stamp_ns: int | None = None) -> None:
         """Record one message at `stamp_ns` (default: now, in ns since the epoch)."""
@@ -241,7 +241,7 @@ class Recorder:
                                      publish_time=stamp, data=data,
                                      sequence=self._sequence[topic_name])
             self._sequence[topic_name] += 1
-            if topic_name in self._latched:
+            if topic_name in self._flush_after:
                 self._writer.flush()
 
     def flush(self) -> None:
@@ -442,7 +442,7 @@ def read_recording(path: str | os.PathLike) -> Recording:
     not MCAP, or not a bee_sim recording."""
     p = Path(path)
     if not p.is_file():
-        raise RecordingError(f"{p}: no such file")
+        raise RecordingError(f"{p}: {'not a file' if p.exists() else 'no such file'}")
     try:
         return Recording(p)
     except OSError as exc:

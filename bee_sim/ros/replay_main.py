@@ -30,15 +30,15 @@ class ReplayError(Exception):
     """A recording that cannot be replayed as asked; the message is one line."""
 
 
+def offset(stamp: int, first: int, rate: float) -> float:
+    """Seconds after the start at which a message recorded at `stamp` goes out: the
+    recorded spacing divided by `rate`, always 0 for rate 0 (as fast as possible)."""
+    return 0.0 if rate == 0 else max(0, stamp - first) / 1e9 / rate
+
+
 def schedule(stamps: Sequence[int], rate: float) -> list[float]:
-    """Seconds after the start at which each message goes out: the recorded spacing / rate,
-    all zero for rate 0 (as fast as possible)."""
-    if not stamps:
-        return []
-    if rate == 0:
-        return [0.0] * len(stamps)
-    t0 = stamps[0]
-    return [max(0, s - t0) / 1e9 / rate for s in stamps]
+    """`offset` of each stamp, from the first."""
+    return [offset(s, stamps[0], rate) for s in stamps]
 
 
 # ---------------------------------------------------------------- render
@@ -62,12 +62,16 @@ def _winners(world: Any, msg: Any) -> np.ndarray | None:
 def rebuild(rec: Recording, on_step: Any = None) -> Any:
     """Re-run the recorded steps through the core; returns the final World.
 
-    Agents the world declared lost (FailureEvent cause "lost") are failed again before the
-    step they are gone from, as the world node does between steps.
+    Agents the world declared lost (FailureEvent cause "lost", step = the step they are
+    gone from) are failed again as soon as the world reaches that step, as the world node
+    does right after the step before.
     """
     from ..core import World
     scenario, cfg = rec.scenario()
-    world = World(cfg, [scenario])
+    try:
+        world = World(cfg, [scenario])
+    except ValueError as exc:
+        raise ReplayError(f"{rec.path}: the recorded scenario does not build: {exc}") from exc
     lost: dict[int, list[int]] = {}
     steps = []
     for topic, msg, _ in rec.messages([contract.STEPS.name, contract.FAILURES.name]):
@@ -82,6 +86,7 @@ def rebuild(rec: Recording, on_step: Any = None) -> Any:
         if bees:
             world.lose(0, bees)
 
+    apply_lost(world.t)
     if on_step:
         on_step(world)
     for msg in steps:
@@ -89,7 +94,6 @@ def rebuild(rec: Recording, on_step: Any = None) -> Any:
             raise ReplayError(f"step record {msg.step} where step {world.t} was expected")
         if world.t >= world.horizon:
             raise ReplayError(f"step record {msg.step} past the horizon {world.horizon}")
-        apply_lost(world.t)
         actions = np.asarray(msg.actions, dtype=np.int64)
         if actions.shape != (world.N,):
             raise ReplayError(f"step {msg.step}: {actions.size} actions for {world.N} bees")
@@ -98,10 +102,9 @@ def rebuild(rec: Recording, on_step: Any = None) -> Any:
             world.end_step(pending, winners=_winners(world, msg))
         except ValueError as exc:
             raise ReplayError(f"step {msg.step}: {exc}") from exc
+        apply_lost(world.t)
         if on_step:
             on_step(world)
-    for t in sorted(k for k in lost if k >= world.t):
-        apply_lost(t)
     return world
 
 
@@ -145,6 +148,20 @@ def _qos(rec: Recording, topic: str) -> Any:
     return qos_from_yaml(rec.qos_profiles.get(topic, "")) or QoSProfile(depth=10)
 
 
+def _sleep_until(when: float, tick: float = 0.05) -> bool:
+    """Wait until `when` (monotonic); False as soon as Ctrl-C has shut ROS down. rclpy's
+    signal handler shuts the context down rather than raising, so a plain sleep would
+    only notice at the next publish."""
+    import rclpy
+    while True:
+        if not rclpy.ok():
+            return False
+        left = when - time.monotonic()
+        if left <= 0:
+            return True
+        time.sleep(min(left, tick))
+
+
 def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
          wait_subscribers: float) -> int:
     """Publish the recording; returns when done (or on Ctrl-C, quietly)."""
@@ -157,6 +174,8 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
     if unknown:
         raise ReplayError(f"{rec.path}: no topic {unknown[0]} in the recording")
     names = [t for t in names if rec.topics[t].count]
+    if not names:
+        raise ReplayError(f"{rec.path}: no messages to play")
     rclpy.init()
     node = None
     try:
@@ -168,14 +187,16 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
         while (wait_subscribers > 0 and time.monotonic() < deadline
                and not all(p.get_subscription_count() for p in pubs.values())):
             executor.spin_once(timeout_sec=0.02)
+        total = sum(rec.topics[t].count for t in names)
+        print(f"replay: playing {total} messages on {len(pubs)} topics", file=sys.stderr,
+              flush=True)
         sent = 0
         while True:
-            batch = list(rec.raw_messages(names))
-            start = time.monotonic()
-            for (topic, data, _), at in zip(batch, schedule([m[2] for m in batch], rate)):
-                wait = start + at - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
+            start, first = time.monotonic(), None
+            for topic, data, stamp in rec.raw_messages(names):
+                first = stamp if first is None else first
+                if not _sleep_until(start + offset(stamp, first, rate)):
+                    return 0
                 pubs[topic].publish(data)
                 sent += 1
             if not loop:
@@ -186,6 +207,10 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except Exception:
+        if not rclpy.ok():  # Ctrl-C shut the context down under a publish
+            return 0
+        raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from bee_interfaces.msg import AgentHello, Flower, OrphanAssignment, OrphanList
@@ -24,7 +25,7 @@ from bee_interfaces.msg import AgentHello, Flower, OrphanAssignment, OrphanList
 from ..core.claims import NO_WINNER, resolve_claims
 from . import topics
 from .convert import scenario_from_msg
-from .node_util import log, make_executor, run_main
+from .node_util import PeerLiveliness, log, make_executor, run_main
 
 
 class RetaskNode(Node):
@@ -47,9 +48,12 @@ class RetaskNode(Node):
         for topic, callback in ((topics.SCENARIO, self.on_scenario),
                                 (topics.FAILURES, self.on_failure),
                                 (topics.CLAIMS, self.on_claim),
-                                (topics.CLAIM_WINDOW, self.on_window),
-                                (topics.STEPS, self.on_step)):
+                                (topics.CLAIM_WINDOW, self.on_window)):
             self.create_subscription(topic.msg_class(), topic.name, callback, topic.qos)
+        self.world = PeerLiveliness()  # on the world's step publisher
+        self.create_subscription(topics.STEPS.msg_class(), topics.STEPS.name, self.on_step,
+                                 topics.STEPS.qos, event_callbacks=SubscriptionEventCallbacks(
+                                     liveliness=self.world.on_change))
         self.create_timer(0.5, self.say_hello)
 
     def on_scenario(self, msg) -> None:
@@ -153,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
             while rclpy.ok():
                 executor.spin_once(timeout_sec=0.05)
                 node.tick()
-                if node.started and time.monotonic() - node.world_last_seen > args.world_timeout:
+                if node.world.gone or (node.started and time.monotonic() - node.world_last_seen
+                                       > args.world_timeout):
                     log("retask", "the world is gone; exiting")
                     return 0
                 if node.scenario is None and time.monotonic() - started > args.startup_timeout:

@@ -63,7 +63,7 @@ ASSIGNMENTS = Topic(f"{PREFIX}/assignments", "bee_interfaces/msg/OrphanAssignmen
                     "retask", "world")
 SUMMARY = Topic(f"{PREFIX}/summary", "bee_interfaces/msg/EpisodeSummary", LATCHED,
                 "world", "anyone")
-STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", SIGNALS,
+STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", LOCKSTEP,
               "world", "recorders, replay")
 MARKERS = Topic(f"{PREFIX}/markers", "visualization_msgs/msg/MarkerArray", VIEW,
                 "world", "RViz, Foxglove")

@@ -40,17 +40,18 @@ from ..core.claims import NO_WINNER
 from . import topics
 from .convert import observation_to_msg, scenario_to_msg, summary_msg
 from .markers import grid_markers
-from .node_util import log, make_executor, sigterm_as_interrupt, spin_until
+from .node_util import PeerLiveliness, log, make_executor, sigterm_as_interrupt, spin_until
 
 
 class WorldNode(Node):
     def __init__(self, world: World, cfg, policy: str, record: Path | None,
-                 step_timeout: float, lost_after: int, claim_timeout: float):
+                 step_timeout: float, lost_timeout: float, claim_timeout: float):
         super().__init__("world")
         self.world, self.cfg, self.policy = world, cfg, policy
-        self.step_timeout, self.lost_after, self.claim_timeout = (step_timeout, lost_after,
-                                                                  claim_timeout)
+        self.step_timeout, self.lost_timeout, self.claim_timeout = (step_timeout, lost_timeout,
+                                                                    claim_timeout)
         n = world.N
+        self.agents = [PeerLiveliness(grace=0.0) for _ in range(n)]  # is_lost waits instead
         self.recorder = None
         if record is not None:
             from .recording import Recorder
@@ -64,8 +65,7 @@ class WorldNode(Node):
             t = topics.action(i)
             self.create_subscription(
                 t.msg_class(), t.name, lambda msg, i=i: self.on_action(i, msg), t.qos,
-                event_callbacks=SubscriptionEventCallbacks(
-                    liveliness=lambda info, i=i: self.on_agent_liveliness(i, info)))
+                event_callbacks=SubscriptionEventCallbacks(liveliness=self.agents[i].on_change))
         self.create_subscription(topics.ASSIGNMENTS.msg_class(), topics.ASSIGNMENTS.name,
                                  self.on_assignment, topics.ASSIGNMENTS.qos)
         self.create_subscription(topics.HELLO.msg_class(), topics.HELLO.name, self.on_hello,
@@ -79,12 +79,11 @@ class WorldNode(Node):
         self.assignment = None
         self.hello_agents: set[int] = set()
         self.hello_retask = False
-        self.agent_seen = np.zeros(n, dtype=bool)
-        self.agent_gone = np.zeros(n, dtype=bool)
-        self.misses = np.zeros(n, dtype=np.int64)
+        self.last_answer = np.full(n, np.inf)  # monotonic time of each bee's last answer
         self.late = 0
         self.rejected = 0
         self.applied: list[list[int]] = []  # the action of every bee at every step
+        self.adoptions: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.rejection_logged: set[tuple[int, str]] = set()
 
     # ------------------------------------------------------------------ plumbing
@@ -104,16 +103,13 @@ class WorldNode(Node):
         elif msg.role == "agent" and msg.bee < self.world.N:
             self.hello_agents.add(int(msg.bee))
 
-    def on_agent_liveliness(self, bee: int, info) -> None:
-        # a busy machine can let a lease lapse and recover: gone means gone right now
-        self.agent_gone[bee] = info.alive_count == 0 and self.agent_seen[bee]
-        self.agent_seen[bee] |= info.alive_count > 0
-
-    def reject(self, bee: int, why: str) -> None:
+    def reject(self, bee: int, kind: str, detail: str) -> None:
+        """Count a message that is never applied; log each kind once per bee."""
         self.rejected += 1
-        if (bee, why) not in self.rejection_logged:  # log each kind once per bee
-            self.rejection_logged.add((bee, why))
-            self.get_logger().warning(f"rejected a message on bee {bee}'s action topic: {why}")
+        if (bee, kind) not in self.rejection_logged:
+            self.rejection_logged.add((bee, kind))
+            self.get_logger().warning(f"rejected {kind} on bee {bee}'s topic: {detail} "
+                                      f"(further ones are counted, not logged)")
 
     # ------------------------------------------------------------------ messages in
 
@@ -121,18 +117,23 @@ class WorldNode(Node):
         self.record(topics.action(bee).name, msg)
         w = self.world
         if msg.bee != bee:
-            return self.reject(bee, f"it says it is bee {msg.bee}")
-        if msg.step != self.step:
-            return self.reject(bee, f"stale step {msg.step} (now {self.step})")
+            return self.reject(bee, "a spoofed action", f"it says it is bee {msg.bee}")
+        if msg.step < self.step:
+            return None  # a late answer: that step already counted it as late
+        if msg.step > self.step:
+            return self.reject(bee, "a stale action", f"step {msg.step}, now {self.step}")
         if not w.alive[0, bee]:
-            return self.reject(bee, "the bee has failed")
+            return self.reject(bee, "an action of a failed bee", "the bee has failed")
         a = int(msg.action)
         if not 0 <= a < w.n_actions:
-            return self.reject(bee, f"action {a} is not one of 0..{w.n_actions - 1}")
+            return self.reject(bee, "a malformed action",
+                               f"action {a} is not one of 0..{w.n_actions - 1}")
         if a >= HARVEST and int(w.obs.task_ids[0, bee, a - HARVEST]) != msg.flower:
-            return self.reject(bee, f"flower {msg.flower} is not in task slot {a - HARVEST}")
+            return self.reject(bee, "a harvest of a flower not its own",
+                               f"flower {msg.flower} is not in task slot {a - HARVEST}")
         if bee not in self.actions:
             self.actions[bee] = (a, bool(msg.claimed))
+            self.last_answer[bee] = time.monotonic()
 
     def on_assignment(self, msg) -> None:
         self.record(topics.ASSIGNMENTS.name, msg)
@@ -186,7 +187,8 @@ class WorldNode(Node):
                             self.publish(topics.observation(i),
                                          observation_to_msg(w.obs, int(i), t, resend=True))
                     last_send = time.monotonic()
-            all_in = lambda: all(int(i) in self.actions for i in active)  # noqa: E731
+            def all_in() -> bool:  # every active bee answered, or is gone
+                return all(int(i) in self.actions or self.is_lost(int(i)) for i in active)
             spin_until(executor, all_in, window, tick=0.002 if rate is None else 0.001,
                        on_tick=resend)
             if rate:  # real time: hold the step to its tick
@@ -197,12 +199,10 @@ class WorldNode(Node):
                 i = int(i)
                 if i in self.actions:
                     acts[0, i], claimed = self.actions[i]
-                    self.misses[i] = 0
                     if claimed:
                         claimers.append(i)
                 else:
                     self.late += 1
-                    self.misses[i] += 1
             self.applied.append(acts[0].tolist())
             pending = w.begin_step(acts)
             winners = None
@@ -211,6 +211,7 @@ class WorldNode(Node):
             owner_before = w.owner[0].copy()
             res = w.end_step(pending, winners=winners)
             adopted = np.flatnonzero(w.owner[0] != owner_before)
+            self.adoptions += [(t, int(w.owner[0, j]), int(j)) for j in adopted]
             self.publish(topics.STEPS, StepRecord(
                 step=t, actions=[int(a) for a in acts[0]],
                 acted=[bool(x) for x in res.acted[0]],
@@ -219,9 +220,7 @@ class WorldNode(Node):
                 rewards=[float(r) for r in res.reward[0]]))
             for i in np.flatnonzero(res.failed[0]):
                 self.announce_failure(int(i))
-            # lost: too many silent steps, or silent now with its liveliness gone
-            lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.misses[i] >= self.lost_after
-                    or (self.agent_gone[i] and self.misses[i] > 0)]
+            lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.is_lost(int(i))]
             if lost and not res.done:
                 w.lose(0, lost)
                 for i in lost:
@@ -239,6 +238,13 @@ class WorldNode(Node):
             if not w.alive[0].any():
                 break
         return True
+
+    def is_lost(self, bee: int) -> bool:
+        """Silent for lost_timeout, or silent for longer than the liveliness lease with its
+        liveliness gone (a busy machine can let a lease lapse for a live agent)."""
+        silent = time.monotonic() - self.last_answer[bee]
+        lease = topics.LEASE.nanoseconds / 1e9
+        return silent > self.lost_timeout or (self.agents[bee].gone and silent > 1.5 * lease)
 
     def settle_claims(self, executor, claimers: list[int]) -> np.ndarray:
         """Ask the retask node; whatever it says is checked against the core's context."""
@@ -258,7 +264,8 @@ class WorldNode(Node):
             if k is not None and 0 <= bee < w.N and active[0, bee]:
                 winners[0, k] = bee
             else:
-                self.reject(int(bee), f"assignment of flower {f} to bee {bee} is not possible")
+                self.reject(int(bee), "an impossible assignment",
+                            f"flower {f} to bee {bee}")
         return winners
 
     def announce_failure(self, bee: int) -> None:
@@ -276,7 +283,8 @@ class WorldNode(Node):
         if self.recorder is not None:
             self.recorder.close()
         return {"score": score.to_dict(), "complete": complete, "late_actions": self.late,
-                "rejected_messages": self.rejected, "actions": self.applied}
+                "rejected_messages": self.rejected, "actions": self.applied,
+                "adoptions": self.adoptions}
 
 
 # ---------------------------------------------------------------------- processes
@@ -327,8 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="real time: one step every 1/HZ s; late actions are late")
     p.add_argument("--step-timeout", type=float, default=2.0,
                    help="lockstep: longest wait for a bee's action (s)")
-    p.add_argument("--lost-after", type=int, default=3,
-                   help="steps in a row without an action before a bee is lost")
+    p.add_argument("--lost-timeout", type=float, default=3.0,
+                   help="a bee whose agent has not answered for this long is lost (s)")
     p.add_argument("--claim-timeout", type=float, default=2.0,
                    help="longest wait for the retask node's answer (s)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
@@ -360,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     complete = False
     code = 1
     try:
-        node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_after,
+        node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_timeout,
                          args.claim_timeout)
         executor = make_executor(node)
         node.scenario_msg = scenario_to_msg(scenario, cfg, args.policy)
@@ -373,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"policy {args.policy}; waiting for {world.N} agents and the retask node")
         node.wait_for_peers(executor, not args.no_spawn, args.startup_timeout)
         log("world", "every agent is ready; the episode starts")
+        node.last_answer[:] = time.monotonic()
         frames = None
         if args.render:
             from ..render import GifRecorder

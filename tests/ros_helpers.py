@@ -1,0 +1,116 @@
+"""Running the service as a user does: real processes, a ROS domain of the test's own."""
+
+from __future__ import annotations
+
+import glob
+import itertools
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+_ids = itertools.count()
+
+
+def ros_env(**extra: str) -> dict[str, str]:
+    """The environment with a ROS_DOMAIN_ID no other test (or test run) is using."""
+    domain = 1 + (os.getpid() * 7 + next(_ids)) % 200
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", **extra)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+def world_cmd(*args: str) -> list[str]:
+    return ["ros2", "run", "bee_sim", "world", *args]
+
+
+def run_world(tmp: Path, *args: str, env=None, timeout: float = 120) -> tuple[dict, str]:
+    """Run a whole episode; returns (the --summary-json content, stderr)."""
+    summary = tmp / "summary.json"
+    proc = subprocess.run(world_cmd("--summary-json", str(summary), *args), env=env or ros_env(),
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"world exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+    return json.loads(summary.read_text()), proc.stderr
+
+
+def children_of(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    state = Path(f"/proc/{pid}/stat").read_text().split()[2] if Path(f"/proc/{pid}").exists() else "X"
+    return state not in ("Z", "X")
+
+
+def wait_for_line(proc: subprocess.Popen, needle: str, timeout: float) -> list[str]:
+    """Wait until the process's stderr has a line containing `needle`; returns the lines so far.
+
+    A thread per process reads stderr, so the pipe never fills and nothing blocks the test.
+    """
+    reader = _readers.get(proc.pid)
+    if reader is None:
+        reader = _readers[proc.pid] = _LineReader(proc)
+    deadline = time.monotonic() + timeout
+    with reader.cond:
+        while not any(needle in line for line in reader.lines):
+            left = deadline - time.monotonic()
+            if left <= 0 or (reader.done and not any(needle in x for x in reader.lines)):
+                raise AssertionError(f"no line with {needle!r} within {timeout} s; got:\n"
+                                     + "\n".join(reader.lines[-40:]))
+            reader.cond.wait(min(left, 0.1))
+        return list(reader.lines)
+
+
+class _LineReader:
+    def __init__(self, proc: subprocess.Popen):
+        self.lines: list[str] = []
+        self.done = False
+        self.cond = threading.Condition()
+        threading.Thread(target=self._read, args=(proc.stderr,), daemon=True).start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            with self.cond:
+                self.lines.append(line.rstrip("\n"))
+                self.cond.notify_all()
+        with self.cond:
+            self.done = True
+            self.cond.notify_all()
+
+
+_readers: dict[int, _LineReader] = {}
+
+
+def clean_shm() -> None:
+    """kill -9 leaves Fast DDS files in /dev/shm; tests that kill clean their own."""
+    for pattern in ("/dev/shm/fastrtps_*", "/dev/shm/sem.fastrtps_*"):
+        for path in glob.glob(pattern):
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -1,0 +1,147 @@
+"""The distributed service, run for real: one process per bee, the retask node, real DDS."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bee_sim.config import load_config
+from bee_sim.episode import run_episode
+from bee_sim.policies import make_policy
+from ros_helpers import (alive, children_of, clean_shm, cmdline, ros_env, run_world, stop,
+                         wait_for_line, world_cmd)
+
+
+def in_process(preset: str, seed: int, *overrides: str):
+    cfg = load_config(preset, list(overrides))
+    return run_episode(cfg, make_policy("greedy", cfg, seed), seed=seed)
+
+
+@pytest.mark.parametrize("preset, seed", [("tiny", 3), ("default", 7)])
+def test_distributed_greedy_equals_in_process(tmp_path, preset, seed):
+    result, _ = run_world(tmp_path, "--config", preset, "--seed", str(seed), "--horizon", "60",
+                          "--no-record")
+    expected = in_process(preset, seed, "env.horizon=60")
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+    assert result["late_actions"] == 0 and result["rejected_messages"] == 0
+    assert expected.score.orphans_adopted > 0 or preset == "default"  # retask was exercised
+
+
+def test_tiny_run_adopts_orphans_through_the_retask_node(tmp_path):
+    result, _ = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--no-record")
+    assert result["score"]["orphans_adopted"] == in_process("tiny", 3).score.orphans_adopted > 0
+
+
+def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
+    env = ros_env()
+    summary = tmp_path / "s.json"
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "1", "--horizon", "400",
+                                      "--set", "failures.fraction=0.0", "--rate", "100",
+                                      "--no-record", "--summary-json", str(summary), "--quiet"),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        time.sleep(0.5)
+        victim = next(p for p in children_of(proc.pid) if "--bee 1" in cmdline(p))
+        killed_at = time.monotonic()
+        import os
+        os.kill(victim, signal.SIGKILL)
+        lines = wait_for_line(proc, "bee 1 is lost", 20)
+        noticed = time.monotonic() - killed_at
+        assert noticed < 5.0, f"the world took {noticed:.1f} s to notice"
+        assert proc.wait(timeout=60) == 0, lines
+        import json
+        score = json.loads(summary.read_text())["score"]
+        assert score["failures_lost"] == 1 and score["failures_stochastic"] == 0
+        assert score["orphans"] > 0 and score["steps"] == 400
+        assert score["orphans_adopted"] > 0
+        time.sleep(1.0)
+        assert not [p for p in children_of(proc.pid) if alive(p)], "stray processes"
+    finally:
+        stop(proc)
+        clean_shm()
+
+
+def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
+    env = ros_env()
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
+                                      "--no-record", "--quiet"),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        kids = children_of(proc.pid)
+        assert len(kids) == 5  # 4 agents + retask
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(alive(p) for p in kids):
+            time.sleep(0.2)
+        survivors = [(p, cmdline(p), open(f"/proc/{p}/stat").read()[:60]) for p in kids if alive(p)]
+        assert not survivors, f"agents or retask outlived the world: {survivors}"
+    finally:
+        stop(proc)
+        for p in children_of(proc.pid):
+            import os
+            os.kill(p, signal.SIGKILL)
+        clean_shm()
+
+
+ATTACKER = r"""
+import sys, time, rclpy
+from rclpy.node import Node
+from bee_interfaces.msg import BeeAction
+from bee_sim.ros import topics
+rclpy.init()
+node = Node("attacker")
+pub = node.create_publisher(BeeAction, topics.action(2).name, topics.action(2).qos)
+step = [0]
+node.create_subscription(topics.observation(2).msg_class(), topics.observation(2).name,
+                         lambda m: step.__setitem__(0, m.step), topics.observation(2).qos)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.005)
+    s = step[0]
+    for msg in (BeeAction(step=s, bee=0, action=0, flower=-1),         # another bee's id
+                BeeAction(step=s + 1000, bee=2, action=0, flower=-1),  # stale step
+                BeeAction(step=s, bee=2, action=999, flower=-1),       # malformed action
+                BeeAction(step=s, bee=2, action=3, flower=-7)):        # not its flower
+        pub.publish(msg)
+rclpy.shutdown()
+"""
+
+
+def test_spoofed_stale_and_malformed_actions_are_rejected_and_never_applied(tmp_path):
+    env = ros_env()
+    attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, "12"], env=env)
+    try:
+        result, stderr = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--horizon",
+                                   "200", "--rate", "40", "--no-record", env=env)
+    finally:
+        attacker.wait(timeout=30)
+    assert result["rejected_messages"] >= 4
+    for kind in ("a spoofed action", "a stale action", "a malformed action",
+                 "a harvest of a flower not its own"):
+        assert stderr.count(f"rejected {kind} on bee 2") == 1, f"{kind!r} should be logged once"
+    expected = in_process("tiny", 3, "env.horizon=200")
+    assert result["score"] == expected.score.to_dict()  # nothing the attacker sent was applied
+
+
+def test_bad_config_is_one_line_before_anything_starts(tmp_path):
+    proc = subprocess.run(world_cmd("--set", "env.grid=abc"), env=ros_env(), capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "world: error: --set: env.grid: expected an integer, got 'abc'"
+
+
+def test_ros2_run_resolves_through_the_ament_index():
+    proc = subprocess.run(["ros2", "run", "bee_sim", "no_such_exe"], capture_output=True, text=True)
+    assert proc.returncode == 1 and "No executable found: 'no_such_exe'" in proc.stderr
+    assert "world" in proc.stderr and "agent" in proc.stderr
+    proc = subprocess.run(["ros2", "run", "no_such_pkg", "x"], capture_output=True, text=True)
+    assert proc.returncode == 1 and "Package 'no_such_pkg' not found" in proc.stderr
