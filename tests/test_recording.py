@@ -380,14 +380,21 @@ def _ros_env(offset: int) -> dict[str, str]:
     return env
 
 
-def test_replay_publishes_every_step_record(recorded, monkeypatch):
-    """Replay in another process, at --rate 0, to a subscriber that is up before it plays
-    (--wait-subscribers holds the replay until both topics are matched)."""
+@pytest.mark.parametrize("rate,deep", [("0", True), ("0.05", False)])
+def test_replay_publishes_every_step_record(recorded, monkeypatch, rate, deep):
+    """Replay in another process to a subscriber that is up before it plays
+    (--wait-subscribers holds the replay until both topics are matched).
+
+    At rate 0 the 40 steps leave in one burst, longer than the contract's keep-last depth,
+    so the subscriber takes a deeper queue (depth is no part of QoS matching); at a rate
+    near real time (20 ms a step here) the contract's own QoS gets every message.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
     path, counts, _ = recorded
-    env = _ros_env(0)
+    env = _ros_env(0 if deep else 2)
     for key in ("ROS_DOMAIN_ID", "FASTDDS_BUILTIN_TRANSPORTS"):
         monkeypatch.setenv(key, env[key])   # read by rclpy.init
     context = rclpy.Context()
@@ -398,11 +405,14 @@ def test_replay_publishes_every_step_record(recorded, monkeypatch):
     try:
         node = rclpy.create_node("test_replay_listener", context=context)
         for topic in (T.STEPS, T.SUMMARY):
+            qos = topic.qos
+            if deep and topic is T.STEPS:
+                qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
             node.create_subscription(topic.msg_class(), topic.name,
-                                     lambda m, name=topic.name: got[name].append(m), topic.qos)
+                                     lambda m, name=topic.name: got[name].append(m), qos)
         executor.add_node(node)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "bee_sim.ros.replay_main", str(path), "--rate", "0",
+            [sys.executable, "-m", "bee_sim.ros.replay_main", str(path), "--rate", rate,
              "--topics", T.STEPS.name, T.SUMMARY.name, "--wait-subscribers", "8"],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 15

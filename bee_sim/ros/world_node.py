@@ -84,6 +84,7 @@ class WorldNode(Node):
         self.rejected = 0
         self.applied: list[list[int]] = []  # the action of every bee at every step
         self.adoptions: list[tuple[int, int, int]] = []  # (step, bee, flower)
+        self.step_seconds: list[float] = []  # observations out to step applied, per step
         self.rejection_logged: set[tuple[int, str]] = set()
 
     # ------------------------------------------------------------------ plumbing
@@ -169,6 +170,7 @@ class WorldNode(Node):
             frame_hook(w)
         while w.t < w.horizon:
             t = self.step = w.t
+            step_start = time.perf_counter()
             self.actions, self.assignment = {}, None
             active = np.flatnonzero(w.alive[0])
             for i in active:
@@ -227,6 +229,7 @@ class WorldNode(Node):
                     log("world", f"bee {i} is lost (its agent stopped answering): its tasks "
                                  f"are orphans now")
                     self.announce_failure(i)
+            self.step_seconds.append(time.perf_counter() - step_start)
             self.publish(topics.MARKERS, grid_markers(w, self.get_clock().now().to_msg()))
             if frame_hook:
                 frame_hook(w)
@@ -284,7 +287,7 @@ class WorldNode(Node):
             self.recorder.close()
         return {"score": score.to_dict(), "complete": complete, "late_actions": self.late,
                 "rejected_messages": self.rejected, "actions": self.applied,
-                "adoptions": self.adoptions}
+                "adoptions": self.adoptions, "step_seconds": self.step_seconds}
 
 
 # ---------------------------------------------------------------------- processes
