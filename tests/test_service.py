@@ -145,3 +145,27 @@ def test_ros2_run_resolves_through_the_ament_index():
     assert "world" in proc.stderr and "agent" in proc.stderr
     proc = subprocess.run(["ros2", "run", "no_such_pkg", "x"], capture_output=True, text=True)
     assert proc.returncode == 1 and "Package 'no_such_pkg' not found" in proc.stderr
+
+
+def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
+    from bee_sim.ros.recording import read_recording
+    env = ros_env()
+    run = tmp_path / "run.mcap"
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "100",
+                                      "--record", str(run), "--quiet"),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        time.sleep(1.0)
+        kids = children_of(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 130
+        rec = read_recording(run)
+        assert not rec.truncated
+        summary = rec.summary()
+        assert summary is not None and not summary.complete and summary.steps > 10
+        assert rec.topics["/bee_sim/steps"].count == summary.steps
+        assert not [p for p in kids if alive(p)], "the world left processes behind"
+    finally:
+        stop(proc)
+        clean_shm()

@@ -201,8 +201,9 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
                 sent += 1
             if not loop:
                 break
-        for p in pubs.values():  # reliable topics: let late readers get the tail
-            p.wait_for_all_acked(Duration(seconds=2.0))
+        done_by = time.monotonic() + 2.0   # reliable topics: let slow readers get the tail
+        for p in pubs.values():
+            p.wait_for_all_acked(Duration(seconds=max(0.0, done_by - time.monotonic())))
         print(f"replay: published {sent} messages on {len(pubs)} topics", file=sys.stderr)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -29,6 +29,11 @@ LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 SIGNALS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE,
+                    liveliness=LivelinessPolicy.AUTOMATIC,
+                    liveliness_lease_duration=LEASE)
 VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                   reliability=ReliabilityPolicy.RELIABLE,
                   durability=DurabilityPolicy.VOLATILE)
@@ -63,7 +68,7 @@ ASSIGNMENTS = Topic(f"{PREFIX}/assignments", "bee_interfaces/msg/OrphanAssignmen
                     "retask", "world")
 SUMMARY = Topic(f"{PREFIX}/summary", "bee_interfaces/msg/EpisodeSummary", LATCHED,
                 "world", "anyone")
-STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", LOCKSTEP,
+STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", STREAM,
               "world", "recorders, replay")
 MARKERS = Topic(f"{PREFIX}/markers", "visualization_msgs/msg/MarkerArray", VIEW,
                 "world", "RViz, Foxglove")

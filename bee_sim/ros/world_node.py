@@ -85,6 +85,7 @@ class WorldNode(Node):
         self.applied: list[list[int]] = []  # the action of every bee at every step
         self.adoptions: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.step_seconds: list[float] = []  # observations out to step applied, per step
+        self.marker_period, self.markers_sent = 0.1, -np.inf  # viewers need 10 Hz at most
         self.rejection_logged: set[tuple[int, str]] = set()
 
     # ------------------------------------------------------------------ plumbing
@@ -210,15 +211,17 @@ class WorldNode(Node):
             winners = None
             if claimers and w.obs.orphan_mask.any():
                 winners = self.settle_claims(executor, claimers)
+            assigned = ([] if winners is None else
+                        [(int(w.obs.orphan_ids[0, k]), int(bee))
+                         for k, bee in enumerate(winners[0]) if bee != NO_WINNER])
             owner_before = w.owner[0].copy()
             res = w.end_step(pending, winners=winners)
-            adopted = np.flatnonzero(w.owner[0] != owner_before)
-            self.adoptions += [(t, int(w.owner[0, j]), int(j)) for j in adopted]
+            self.adoptions += [(t, int(w.owner[0, j]), int(j))
+                               for j in np.flatnonzero(w.owner[0] != owner_before)]
             self.publish(topics.STEPS, StepRecord(
                 step=t, actions=[int(a) for a in acts[0]],
                 acted=[bool(x) for x in res.acted[0]],
-                adopted_flowers=[int(j) for j in adopted],
-                adopted_bees=[int(w.owner[0, j]) for j in adopted],
+                adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
                 rewards=[float(r) for r in res.reward[0]]))
             for i in np.flatnonzero(res.failed[0]):
                 self.announce_failure(int(i))
@@ -230,7 +233,10 @@ class WorldNode(Node):
                                  f"are orphans now")
                     self.announce_failure(i)
             self.step_seconds.append(time.perf_counter() - step_start)
-            self.publish(topics.MARKERS, grid_markers(w, self.get_clock().now().to_msg()))
+            now = time.monotonic()
+            if now - self.markers_sent >= self.marker_period or w.t == w.horizon:
+                self.publish(topics.MARKERS, grid_markers(w, self.get_clock().now().to_msg()))
+                self.markers_sent = now
             if frame_hook:
                 frame_hook(w)
             if progress and (w.t % max(1, w.horizon // 10) == 0 or w.t == w.horizon):

@@ -3,6 +3,6 @@
 uint32 step
 int32[] actions          # per bee: the action applied (0 for bees that did not act)
 bool[] acted             # per bee: active at this step
-int32[] adopted_flowers  # orphans adopted at the end of this step ...
-int32[] adopted_bees     # ... and by whom
+int32[] adopted_flowers  # orphans given away at the end of this step (the retask node's
+int32[] adopted_bees     # winners; one whose task set is full drops it and is counted)
 float64[] rewards        # per bee, eq. 11

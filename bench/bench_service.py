@@ -1,0 +1,363 @@
+"""Service speed against a bare rclpy ping-pong of the same shape. Prints one JSON object.
+
+    scripts/dev.sh bench bench_service [--horizon 500] [--seed 7]
+
+Three runs, one after the other, each in a ROS_DOMAIN_ID of its own:
+
+1. service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
+   10 agent processes, the markers as they are). Per-step latency is the world's own
+   `step_seconds` (observations out to step applied); steps/s is steps / the world's episode
+   wall time, which also covers what the world does after `step_seconds` stops the clock
+   (the markers). The RSS of the agent processes is sampled from /proc while the episode runs.
+2. service_no_markers: the same world with `grid_markers` patched, in this bench's launcher
+   only, to return an empty MarkerArray: how much of the step the markers cost.
+3. pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes a
+   real bee_interfaces/BeeObservation, filled to the default config's sizes, on each peer's topic
+   and waits for all 10 peers to answer with a BeeAction. Same QoS (topics.LOCKSTEP), same
+   executor style (EventsExecutor driven by spin_once), same number of steps.
+
+The goal: the service's per-step p50 within 2x of the ping-pong's (`goal_met`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+N_PEERS = 10
+PP_PREFIX = "/bench_pingpong"
+
+# the world with markers reduced to an empty MarkerArray; everything else is the shipped code
+NO_MARKERS = ("import sys; from visualization_msgs.msg import MarkerArray; "
+              "from bee_sim.ros import world_node as w; "
+              "w.grid_markers = lambda *a, **k: MarkerArray(); sys.exit(w.main(sys.argv[1:]))")
+
+
+# --------------------------------------------------------------------------- ping-pong roles
+
+def observation_like_default():
+    """A BeeObservation with the default config's array sizes (K=24 tasks, O=16 orphans)."""
+    import array
+    from bee_interfaces.msg import BeeObservation
+    from bee_sim.config import load_config
+    cfg = load_config(None)
+    K, O, nf = cfg.env.max_tasks, cfg.env.max_orphans, 9
+    rng = np.random.default_rng(0)
+    f32 = lambda n: array.array("f", rng.random(n, dtype=np.float32).tobytes())
+    i32 = lambda n: array.array("i", np.arange(n, dtype=np.int32).tobytes())
+    u8 = lambda n: array.array("B", np.ones(n, dtype=np.uint8).tobytes())
+    return BeeObservation(step=0, bee=0, bee_state=f32(6), task_ids=i32(K), tasks=f32(K * nf),
+                          task_mask=u8(K), orphan_ids=i32(O), orphans=f32(O * nf),
+                          orphan_mask=u8(O), action_mask=u8(3 + K), resend=False)
+
+
+def run_peer(i: int) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from bee_interfaces.msg import BeeAction, BeeObservation
+    from bee_sim.ros.topics import LOCKSTEP
+    rclpy.init()
+    node = rclpy.create_node(f"pp_peer_{i}")
+    pub = node.create_publisher(BeeAction, f"{PP_PREFIX}/peer_{i}/action", LOCKSTEP)
+    last = [time.monotonic()]
+
+    def on_obs(msg):
+        last[0] = time.monotonic()
+        pub.publish(BeeAction(step=msg.step, bee=i, action=0, flower=-1, claimed=False))
+
+    node.create_subscription(BeeObservation, f"{PP_PREFIX}/peer_{i}/observation", on_obs,
+                             LOCKSTEP)
+    ex = EventsExecutor()
+    ex.add_node(node)
+    try:
+        while rclpy.ok() and time.monotonic() - last[0] < 20:
+            ex.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return 0
+
+
+def run_hub(steps: int, out: str) -> int:
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from bee_interfaces.msg import BeeAction, BeeObservation
+    from bee_sim.ros.topics import LOCKSTEP
+    rclpy.init()
+    node = rclpy.create_node("pp_hub")
+    pubs = [node.create_publisher(BeeObservation, f"{PP_PREFIX}/peer_{i}/observation", LOCKSTEP)
+            for i in range(N_PEERS)]
+    current = [-1]
+    answered: set[int] = set()
+
+    def on_action(msg):
+        if msg.step == current[0]:
+            answered.add(int(msg.bee))
+
+    for i in range(N_PEERS):
+        node.create_subscription(BeeAction, f"{PP_PREFIX}/peer_{i}/action", on_action, LOCKSTEP)
+    ex = EventsExecutor()
+    ex.add_node(node)
+    msg = observation_like_default()
+
+    def step(t: int, resend_every: float | None, deadline: float) -> bool:
+        current[0] = t
+        answered.clear()
+        msg.step = t
+        for i, pub in enumerate(pubs):
+            msg.bee = i
+            pub.publish(msg)
+        last = time.monotonic()
+        while len(answered) < N_PEERS:
+            if time.monotonic() > deadline:
+                return False
+            ex.spin_once(timeout_sec=0.002)
+            if resend_every and time.monotonic() - last > resend_every:  # start-up only
+                for i, pub in enumerate(pubs):
+                    if i not in answered:
+                        msg.bee = i
+                        pub.publish(msg)
+                last = time.monotonic()
+        return True
+
+    # start-up: until every peer has answered (matched both ways), like the world's handshake
+    start = time.monotonic()
+    t = 0
+    while not step(t, 0.2, start + 60):
+        if time.monotonic() > start + 60:
+            Path(out).write_text(json.dumps({"error": "peers never all answered"}))
+            return 1
+    for t in range(1, 11):  # warm-up, untimed
+        step(t, 0.2, time.monotonic() + 5)
+    seconds = []
+    t0 = time.monotonic()
+    for t in range(100, 100 + steps):
+        s = time.perf_counter()
+        if not step(t, None, time.monotonic() + 5):
+            Path(out).write_text(json.dumps({"error": f"step {t}: a peer did not answer in 5 s"}))
+            return 1
+        seconds.append(time.perf_counter() - s)
+    wall = time.monotonic() - t0
+    Path(out).write_text(json.dumps({"step_seconds": seconds, "wall_s": wall,
+                                     "startup_s": t0 - start}))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+# --------------------------------------------------------------------------- measuring
+
+def ros_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+def children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def proc_kb(pid: int, path: str, key: str) -> int | None:
+    try:
+        m = re.search(rf"^{key}:\s+(\d+) kB", Path(f"/proc/{pid}/{path}").read_text(), re.M)
+    except OSError:
+        return None
+    return int(m.group(1)) if m else None
+
+
+class MemorySampler:
+    """RSS (and, once at the end, PSS) of a set of processes, every `period` s, in a thread."""
+
+    def __init__(self, pids, period: float = 0.2):
+        self.pids, self.period = pids, period  # pids: a callable giving the current list
+        self.rss_kb: list[int] = []
+        self.pss_kb: dict[int, int] = {}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            for pid in self.pids():
+                rss = proc_kb(pid, "status", "VmRSS")
+                if rss:
+                    self.rss_kb.append(rss)
+                    pss = proc_kb(pid, "smaps_rollup", "Pss")
+                    if pss:
+                        self.pss_kb[pid] = pss
+            self.stop.wait(self.period)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join()
+
+    def summary(self, prefix: str) -> dict:
+        rss = np.array(self.rss_kb or [0]) / 1024
+        pss = np.array(list(self.pss_kb.values()) or [0]) / 1024
+        return {f"{prefix}_rss_mb_mean": round(float(rss.mean()), 1),
+                f"{prefix}_rss_mb_max": round(float(rss.max()), 1),
+                f"{prefix}_pss_mb_mean": round(float(pss.mean()), 1),
+                f"{prefix}_rss_samples": len(self.rss_kb)}
+
+
+def latency(prefix: str, seconds, wall: float) -> dict:
+    s = np.asarray(seconds) * 1000
+    return {f"{prefix}_steps": len(s),
+            f"{prefix}_steps_per_s": round(len(s) / wall, 1),
+            f"{prefix}_step_ms_p50": round(float(np.percentile(s, 50)), 3),
+            f"{prefix}_step_ms_p99": round(float(np.percentile(s, 99)), 3),
+            f"{prefix}_step_ms_mean": round(float(s.mean()), 3)}
+
+
+def service(prefix: str, argv: list[str], domain: int, tmp: Path) -> tuple[dict, str]:
+    summary = tmp / f"{prefix}.json"
+    cmd = [*argv, "--summary-json", str(summary)]
+    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    started = threading.Event()
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in proc.stderr:
+            lines.append(line)
+            if "the episode starts" in line:
+                started.set()
+        started.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    agents = lambda: [p for p in children(proc.pid) if " agent --bee " in cmdline(p)]
+    started.wait(120)
+    with MemorySampler(agents) as mem:
+        rc = proc.wait(timeout=300)
+    if rc != 0 or not summary.exists():
+        raise RuntimeError(f"{' '.join(cmd)} exited {rc}:\n{''.join(lines)[-2000:]}")
+    result = json.loads(summary.read_text())
+    steps = len(result["step_seconds"])
+    out = latency(prefix, result["step_seconds"], result["wall_s"])
+    # the part of each step the world does after step_seconds stops the clock (markers, logs)
+    out[f"{prefix}_untimed_ms_per_step"] = round(
+        1000 * (result["wall_s"] - sum(result["step_seconds"])) / steps, 3)
+    out[f"{prefix}_late_actions"] = result["late_actions"]
+    out[f"{prefix}_failures"] = result["score"]["failures"]
+    out.update(mem.summary(f"{prefix}_agent"))
+    return out, " ".join(cmd[:-2])
+
+
+def pingpong(steps: int, domain: int, tmp: Path) -> tuple[dict, str, str]:
+    me = [sys.executable, os.path.abspath(__file__)]
+    env = ros_env(domain)
+    peers = [subprocess.Popen([*me, "--role", "peer", "--peer", str(i)], env=env,
+                              stdin=subprocess.DEVNULL) for i in range(N_PEERS)]
+    out = tmp / "pingpong.json"
+    hub_cmd = [*me, "--role", "hub", "--steps", str(steps), "--out", str(out)]
+    try:
+        with MemorySampler(lambda: [p.pid for p in peers]) as mem:
+            rc = subprocess.run(hub_cmd, env=env, timeout=300).returncode
+    finally:
+        for p in peers:
+            p.terminate()
+        for p in peers:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    result = json.loads(out.read_text())
+    if rc != 0 or "error" in result:
+        raise RuntimeError(f"ping-pong hub exited {rc}: {result.get('error')}")
+    res = latency("pingpong", result["step_seconds"], result["wall_s"])
+    res.update(mem.summary("pingpong_peer"))
+    return (res, " ".join(hub_cmd[:-2]),
+            " ".join([*me, "--role", "peer", "--peer", "<i>"]) + f"  (i = 0..{N_PEERS - 1})")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--horizon", type=int, default=500, help="steps per run (default 500)")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--role", choices=["bench", "hub", "peer"], default="bench",
+                        help=argparse.SUPPRESS)
+    parser.add_argument("--peer", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--steps", type=int, default=500, help=argparse.SUPPRESS)
+    parser.add_argument("--out", default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.role == "peer":
+        sys.exit(run_peer(args.peer))
+    if args.role == "hub":
+        sys.exit(run_hub(args.steps, args.out))
+
+    from bee_sim.config import load_config
+    cfg = load_config(None)
+    if cfg.env.bees != N_PEERS:
+        sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        sys.exit("bench_service: ros2 is not on PATH: source install/setup.bash first")
+    base = 1 + (os.getpid() * 3) % 90  # three ROS domains of this run's own
+    world_args = ["--no-record", "--quiet", "--seed", str(args.seed), "--horizon",
+                  str(args.horizon)]
+    t_start = time.monotonic()
+    result: dict = {"bench": "service", "config": cfg.source, "agents": N_PEERS,
+                    "horizon": args.horizon, "seed": args.seed,
+                    "cpus": os.cpu_count(), "python": platform.python_version(),
+                    "machine": platform.machine(), "kernel": platform.release(),
+                    "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+                    "fastdds_builtin_transports": os.environ.get("FASTDDS_BUILTIN_TRANSPORTS",
+                                                                 "default (SHM + UDPv4)"),
+                    "load_avg_1min_at_start": round(os.getloadavg()[0], 2)}
+    with tempfile.TemporaryDirectory(prefix="bench_service_") as tmp:
+        tmp = Path(tmp)
+        svc, cmd = service("service", ["ros2", "run", "bee_sim", "world", *world_args], base, tmp)
+        result.update(svc)
+        result["command_service"] = cmd + " --summary-json <tmp>/service.json"
+        nm, cmd = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
+                          base + 1, tmp)
+        result.update(nm)
+        result["command_service_no_markers"] = (f"{sys.executable} -c '<world main with "
+                                                f"grid_markers -> empty MarkerArray>' "
+                                                f"{' '.join(world_args)}")
+        pp, hub_cmd, peer_cmd = pingpong(args.horizon, base + 2, tmp)
+        result.update(pp)
+        result["command_pingpong_hub"] = hub_cmd + " --out <tmp>/pingpong.json"
+        result["command_pingpong_peers"] = peer_cmd
+    s50, p50 = result["service_step_ms_p50"], result["pingpong_step_ms_p50"]
+    result["ratio_service_p50_over_pingpong_p50"] = round(s50 / p50, 2)
+    result["ratio_service_p99_over_pingpong_p99"] = round(
+        result["service_step_ms_p99"] / result["pingpong_step_ms_p99"], 2)
+    result["service_overhead_ms_per_step_p50"] = round(s50 - p50, 3)
+    result["ratio_service_wall_per_step_over_pingpong"] = round(
+        result["pingpong_steps_per_s"] / result["service_steps_per_s"], 2)
+    result["goal"] = "service per-step p50 within 2x of the bare ping-pong p50"
+    result["goal_met"] = bool(s50 <= 2 * p50)
+    result["markers_ms_per_step"] = round(
+        1000 / result["service_steps_per_s"] - 1000 / result["service_no_markers_steps_per_s"], 3)
+    result["bench_runtime_s"] = round(time.monotonic() - t_start, 1)
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
