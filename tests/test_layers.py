@@ -15,6 +15,7 @@ LAYERS = [
     ["bee_sim/render.py"],                       # draws core state; no rules of its own
     ["bee_sim/env.py", "bee_sim/vector_env.py"],
     ["bee_sim/policies.py", "bee_sim/episode.py", "bee_agents", "bee_retask"],
+    ["bee_sim/ros"],                             # the ROS 2 service
     ["bee_sim/cli.py"],
 ]
 
