@@ -7,9 +7,17 @@
   <maintainer email="dev@bee-sim.local">bee_sim developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>bee_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
+  <!-- not in rosdep: pip install mcap mcap-ros2-support gymnasium pettingzoo (requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -24,7 +24,7 @@ def _config_args(parser: argparse.ArgumentParser) -> None:
                         metavar="KEY=VALUE", help="override a config value, e.g. env.grid=20")
     parser.add_argument("--horizon", type=int, default=None,
                         help="timesteps T (shorthand for --set env.horizon=T)")
-    parser.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    parser.add_argument("--seed", type=int, default=7, help="scenario seed (default 7)")
 
 
 def _load(args: argparse.Namespace) -> Config:

@@ -142,6 +142,7 @@ def run_hub(steps: int, out: str) -> int:
     for t in range(1, 11):  # warm-up, untimed
         step(t, 0.2, time.monotonic() + 5)
     seconds = []
+    print("pingpong: timed steps start", flush=True)
     t0 = time.monotonic()
     for t in range(100, 100 + steps):
         s = time.perf_counter()
@@ -150,6 +151,7 @@ def run_hub(steps: int, out: str) -> int:
             return 1
         seconds.append(time.perf_counter() - s)
     wall = time.monotonic() - t0
+    print("pingpong: timed steps end", flush=True)
     Path(out).write_text(json.dumps({"step_seconds": seconds, "wall_s": wall,
                                      "startup_s": t0 - start}))
     node.destroy_node()
@@ -185,42 +187,84 @@ def proc_kb(pid: int, path: str, key: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
-class MemorySampler:
-    """RSS (and, once at the end, PSS) of a set of processes, every `period` s, in a thread."""
+def cpu_s(pid: int) -> float | None:
+    """utime + stime of a live process, in seconds."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    def __init__(self, pids, period: float = 0.2):
-        self.pids, self.period = pids, period  # pids: a callable giving the current list
-        self.rss_kb: list[int] = []
-        self.pss_kb: dict[int, int] = {}
+
+class Window:
+    """What a set of processes use between two moments (the timed steps): RSS every `period`
+    s in a thread, PSS once at the end, and CPU time (utime + stime) from start to end."""
+
+    def __init__(self, roles, period: float = 0.2):
+        self.roles, self.period = roles, period  # roles(): {pid: role name}
+        self.rss_kb: dict[str, list[int]] = {}
+        self.pss_kb: dict[str, list[int]] = {}
+        self.cpu0: dict[int, float] = {}
+        self.cpu_by_role: dict[str, float] = {}
         self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread = threading.Thread(target=self._sample, daemon=True)
 
-    def _run(self) -> None:
-        while not self.stop.is_set():
-            for pid in self.pids():
+    def start(self) -> None:
+        self.who = self.roles()
+        self.cpu0 = {pid: cpu_s(pid) for pid in self.who}
+        self.thread.start()
+
+    def _sample(self) -> None:
+        while not self.stop.wait(self.period):
+            for pid, role in self.who.items():
                 rss = proc_kb(pid, "status", "VmRSS")
                 if rss:
-                    self.rss_kb.append(rss)
-                    pss = proc_kb(pid, "smaps_rollup", "Pss")
-                    if pss:
-                        self.pss_kb[pid] = pss
-            self.stop.wait(self.period)
+                    self.rss_kb.setdefault(role, []).append(rss)
 
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
+    def end(self) -> None:
+        for pid, role in self.who.items():
+            c0, c1 = self.cpu0.get(pid), cpu_s(pid)
+            if c0 is not None and c1 is not None:
+                self.cpu_by_role[role] = self.cpu_by_role.get(role, 0.0) + c1 - c0
+            pss = proc_kb(pid, "smaps_rollup", "Pss")
+            if pss:
+                self.pss_kb.setdefault(role, []).append(pss)
         self.stop.set()
         self.thread.join()
 
-    def summary(self, prefix: str) -> dict:
-        rss = np.array(self.rss_kb or [0]) / 1024
-        pss = np.array(list(self.pss_kb.values()) or [0]) / 1024
+    def memory(self, prefix: str, role: str) -> dict:
+        rss = np.array(self.rss_kb.get(role) or [0]) / 1024
+        pss = np.array(self.pss_kb.get(role) or [0]) / 1024
         return {f"{prefix}_rss_mb_mean": round(float(rss.mean()), 1),
                 f"{prefix}_rss_mb_max": round(float(rss.max()), 1),
                 f"{prefix}_pss_mb_mean": round(float(pss.mean()), 1),
-                f"{prefix}_rss_samples": len(self.rss_kb)}
+                f"{prefix}_rss_samples": len(self.rss_kb.get(role, []))}
+
+    def cpu(self, prefix: str, steps: int, wall: float) -> dict:
+        out = {f"{prefix}_cpu_ms_per_step_{role}": round(1000 * v / steps, 3)
+               for role, v in sorted(self.cpu_by_role.items())}
+        total = sum(self.cpu_by_role.values())
+        out[f"{prefix}_cpu_ms_per_step_total"] = round(1000 * total / steps, 3)
+        out[f"{prefix}_cpu_cores_busy"] = round(total / wall, 2)
+        return out
+
+
+def watch(stream, needles: list[str], lines: list[str]) -> list[threading.Event]:
+    """A thread that reads `stream` into `lines` and sets an event when each needle shows up
+    (and all of them at EOF, so no one waits forever)."""
+    events = [threading.Event() for _ in needles]
+
+    def read() -> None:
+        for line in stream:
+            lines.append(line)
+            for needle, ev in zip(needles, events):
+                if needle in line:
+                    ev.set()
+        for ev in events:
+            ev.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    return events
 
 
 def latency(prefix: str, seconds, wall: float) -> dict:
@@ -235,34 +279,41 @@ def latency(prefix: str, seconds, wall: float) -> dict:
 def service(prefix: str, argv: list[str], domain: int, tmp: Path) -> tuple[dict, str]:
     summary = tmp / f"{prefix}.json"
     cmd = [*argv, "--summary-json", str(summary)]
-    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    started = threading.Event()
-    lines: list[str] = []
+    out_lines: list[str] = []
+    err_lines: list[str] = []
+    # stderr: "... the episode starts"; stdout: "bee_sim world: ... N steps in X s" at the end
+    started, = watch(proc.stderr, ["the episode starts"], err_lines)
+    ended, = watch(proc.stdout, [" steps in "], out_lines)
 
-    def read() -> None:
-        for line in proc.stderr:
-            lines.append(line)
-            if "the episode starts" in line:
-                started.set()
-        started.set()
+    def roles() -> dict[int, str]:
+        who = {proc.pid: "world"}
+        for pid in children(proc.pid):
+            c = cmdline(pid)
+            who[pid] = "agents" if "/agent --bee " in c else ("retask" if "/retask" in c
+                                                              else "other")
+        return who
 
-    threading.Thread(target=read, daemon=True).start()
-    agents = lambda: [p for p in children(proc.pid) if " agent --bee " in cmdline(p)]
     started.wait(120)
-    with MemorySampler(agents) as mem:
-        rc = proc.wait(timeout=300)
+    window = Window(roles)
+    window.start()
+    ended.wait(300)
+    window.end()
+    rc = proc.wait(timeout=60)
     if rc != 0 or not summary.exists():
-        raise RuntimeError(f"{' '.join(cmd)} exited {rc}:\n{''.join(lines)[-2000:]}")
+        raise RuntimeError(f"{' '.join(cmd)} exited {rc}:\n{''.join(err_lines)[-2000:]}")
     result = json.loads(summary.read_text())
-    steps = len(result["step_seconds"])
-    out = latency(prefix, result["step_seconds"], result["wall_s"])
+    steps, wall = len(result["step_seconds"]), result["wall_s"]
+    out = latency(prefix, result["step_seconds"], wall)
     # the part of each step the world does after step_seconds stops the clock (markers, logs)
     out[f"{prefix}_untimed_ms_per_step"] = round(
-        1000 * (result["wall_s"] - sum(result["step_seconds"])) / steps, 3)
+        1000 * (wall - sum(result["step_seconds"])) / steps, 3)
     out[f"{prefix}_late_actions"] = result["late_actions"]
     out[f"{prefix}_failures"] = result["score"]["failures"]
-    out.update(mem.summary(f"{prefix}_agent"))
+    out[f"{prefix}_agent_processes"] = sum(r == "agents" for r in window.who.values())
+    out.update(window.memory(f"{prefix}_agent", "agents"))
+    out.update(window.cpu(prefix, steps, wall))
     return out, " ".join(cmd[:-2])
 
 
@@ -274,8 +325,15 @@ def pingpong(steps: int, domain: int, tmp: Path) -> tuple[dict, str, str]:
     out = tmp / "pingpong.json"
     hub_cmd = [*me, "--role", "hub", "--steps", str(steps), "--out", str(out)]
     try:
-        with MemorySampler(lambda: [p.pid for p in peers]) as mem:
-            rc = subprocess.run(hub_cmd, env=env, timeout=300).returncode
+        hub = subprocess.Popen(hub_cmd, env=env, stdout=subprocess.PIPE, text=True)
+        lines: list[str] = []
+        started, ended = watch(hub.stdout, ["timed steps start", "timed steps end"], lines)
+        window = Window(lambda: {hub.pid: "hub", **{p.pid: "peers" for p in peers}})
+        started.wait(120)
+        window.start()
+        ended.wait(300)
+        window.end()
+        rc = hub.wait(timeout=60)
     finally:
         for p in peers:
             p.terminate()
@@ -285,11 +343,12 @@ def pingpong(steps: int, domain: int, tmp: Path) -> tuple[dict, str, str]:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-    result = json.loads(out.read_text())
+    result = json.loads(out.read_text()) if out.exists() else {"error": "no result file"}
     if rc != 0 or "error" in result:
         raise RuntimeError(f"ping-pong hub exited {rc}: {result.get('error')}")
     res = latency("pingpong", result["step_seconds"], result["wall_s"])
-    res.update(mem.summary("pingpong_peer"))
+    res.update(window.memory("pingpong_peer", "peers"))
+    res.update(window.cpu("pingpong", len(result["step_seconds"]), result["wall_s"]))
     return (res, " ".join(hub_cmd[:-2]),
             " ".join([*me, "--role", "peer", "--peer", "<i>"]) + f"  (i = 0..{N_PEERS - 1})")
 
@@ -355,6 +414,8 @@ def main() -> None:
     result["goal_met"] = bool(s50 <= 2 * p50)
     result["markers_ms_per_step"] = round(
         1000 / result["service_steps_per_s"] - 1000 / result["service_no_markers_steps_per_s"], 3)
+    result["ratio_service_cpu_over_pingpong_cpu"] = round(
+        result["service_cpu_ms_per_step_total"] / result["pingpong_cpu_ms_per_step_total"], 2)
     result["bench_runtime_s"] = round(time.monotonic() - t_start, 1)
     print(json.dumps(result, indent=1))
 

@@ -69,12 +69,15 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
 
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
+    from bee_sim.ros.recording import read_recording
     env = ros_env()
+    run = tmp_path / "cut.mcap"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
-                                      "--no-record", "--quiet"),
+                                      "--record", str(run), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_line(proc, "the episode starts", 60)
+        time.sleep(2.0)
         kids = children_of(proc.pid)
         assert len(kids) == 5  # 4 agents + retask
         proc.send_signal(signal.SIGKILL)
@@ -82,8 +85,12 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and any(alive(p) for p in kids):
             time.sleep(0.2)
-        survivors = [(p, cmdline(p), open(f"/proc/{p}/stat").read()[:60]) for p in kids if alive(p)]
+        survivors = [(p, cmdline(p)) for p in kids if alive(p)]
         assert not survivors, f"agents or retask outlived the world: {survivors}"
+        rec = read_recording(run)  # cut by the crash: everything up to the last chunk reads
+        assert rec.truncated and rec.summary() is None
+        assert rec.scenario()[0].seed == 7  # the default seed
+        assert rec.topics["/bee_sim/steps"].count > 0
     finally:
         stop(proc)
         for p in children_of(proc.pid):
