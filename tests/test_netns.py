@@ -32,7 +32,7 @@ import pytest
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from ros_helpers import clean_shm, ros_env, world_cmd
+from ros_helpers import ros_env, world_cmd
 
 PRESET, SEED, HORIZON = "tiny", 3, 60
 AGENT_HOSTS = {"b": (0, 1), "c": (2, 3)}  # the tiny config has 4 bees
@@ -108,8 +108,10 @@ class Net:
         return proc
 
     def down(self) -> None:
-        """Stop whatever still runs inside, then delete the namespaces (and so the links)."""
-        killed = False
+        """Stop whatever still runs inside, then delete the namespaces (and so the links).
+
+        UDPv4-only processes make no Fast DDS files in /dev/shm, so there is nothing to clean
+        there, and a blanket clean would break other runs' live shared-memory ports."""
         for proc in self.procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -119,17 +121,13 @@ class Net:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-                killed = True
         for ns in self.all_ns:
             for pid in sh("ip", "netns", "pids", ns, check=False).stdout.split():
                 try:  # only processes of this test can be in these namespaces
                     os.kill(int(pid), signal.SIGKILL)
-                    killed = True
                 except (ProcessLookupError, ValueError):
                     pass
             sh("ip", "netns", "del", ns, check=False)
-        if killed:
-            clean_shm()
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ from ..core import HARVEST
 from ..policies import make_policy
 from . import topics
 from .convert import observation_from_msg, scenario_from_msg
-from .node_util import PeerLiveliness, log, make_executor, run_main
+from .node_util import PeerLiveliness, follow_world, run_main
 
 
 class AgentNode(Node):
@@ -89,7 +89,7 @@ class AgentNode(Node):
         obs = observation_from_msg(msg, self.cfg.env.max_tasks, self.cfg.env.max_orphans)
         act, scores = self.policy.act(obs)
         a = int(act[0, 0])
-        flower = int(obs.task_ids[0, 0, a - HARVEST]) if HARVEST <= a < HARVEST + obs.task_ids.shape[-1] else -1
+        flower = int(obs.task_ids[0, 0, a - HARVEST]) if a >= HARVEST else -1
         claim = None
         if scores is not None:
             wanted = np.flatnonzero(scores[0, 0] > 0)
@@ -121,21 +121,12 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)
         node = AgentNode(args.bee, args.policy, args.world_timeout)
-        executor = make_executor(node)
-        started = time.monotonic()
-        try:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-                silent = time.monotonic() - node.last_heard
-                if node.world.gone or (node.last_step >= 0 and silent > args.world_timeout):
-                    log(f"bee {args.bee}", "the world is gone; exiting")
-                    return 0
-                if node.policy is None and time.monotonic() - started > args.startup_timeout:
-                    log(f"bee {args.bee}", f"no world after {args.startup_timeout:.0f} s; exiting")
-                    return 1
-        finally:
-            node.destroy_node()
-        return 0
+        def world_gone() -> bool:
+            silent = time.monotonic() - node.last_heard
+            return node.world.gone or (node.last_step >= 0 and silent > args.world_timeout)
+        return follow_world(node, f"bee {args.bee}", world_gone,
+                            joined=lambda: node.policy is not None,
+                            startup_timeout=args.startup_timeout)
 
     return run_main(body)
 

@@ -28,12 +28,17 @@ def _u8(values: np.ndarray) -> array.array:
 
 # ---------------------------------------------------------------- scenario
 
+def flower_msg(s: Scenario, j: int, owner: int | None = None) -> Flower:
+    """Flower j of the scenario; `owner` defaults to its initial owner."""
+    return Flower(id=int(j), row=int(s.flower_row[j]), col=int(s.flower_col[j]),
+                  pollen=float(s.pollen[j]), priority=float(s.priority[j]),
+                  t_min=int(s.t_min[j]), t_max=int(s.t_max[j]), hard=bool(s.hard[j]),
+                  owner=int(s.owner[j] if owner is None else owner))
+
+
 def scenario_to_msg(scenario: Scenario, cfg: Config, policy: str) -> ScenarioMsg:
     s = scenario
-    flowers = [Flower(id=j, row=int(s.flower_row[j]), col=int(s.flower_col[j]),
-                      pollen=float(s.pollen[j]), priority=float(s.priority[j]),
-                      t_min=int(s.t_min[j]), t_max=int(s.t_max[j]), hard=bool(s.hard[j]),
-                      owner=int(s.owner[j])) for j in range(s.n_flowers)]
+    flowers = [flower_msg(s, j) for j in range(s.n_flowers)]
     return ScenarioMsg(seed=int(s.seed), grid=s.grid, horizon=s.horizon, flowers=flowers,
                        bee_row=_i32(s.bee_row), bee_col=_i32(s.bee_col),
                        fail_step=_i32(s.fail_step), config_yaml=yaml.safe_dump(cfg.to_dict()),

@@ -76,3 +76,26 @@ class PeerLiveliness:
     @property
     def gone(self) -> bool:
         return self.lost_since is not None and time.monotonic() - self.lost_since > self.grace
+
+
+def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callable[[], bool],
+                 startup_timeout: float, tick: float = 0.05,
+                 on_tick: Callable[[], None] | None = None) -> int:
+    """Spin a process that follows the world: exit 0 once the world is gone, 1 if it never
+    came. Agents and the retask node leave by themselves; nothing has to reap them."""
+    executor = make_executor(node)
+    started = time.monotonic()
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=tick)
+            if on_tick is not None:
+                on_tick()
+            if world_gone():
+                log(who, "the world is gone; exiting")
+                return 0
+            if not joined() and time.monotonic() - started > startup_timeout:
+                log(who, f"no world after {startup_timeout:.0f} s; exiting")
+                return 1
+    finally:
+        node.destroy_node()
+    return 0

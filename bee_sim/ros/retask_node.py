@@ -20,12 +20,12 @@ import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
-from bee_interfaces.msg import AgentHello, Flower, OrphanAssignment, OrphanList
+from bee_interfaces.msg import AgentHello, OrphanAssignment, OrphanList
 
 from ..core.claims import NO_WINNER, resolve_claims
 from . import topics
-from .convert import scenario_from_msg
-from .node_util import PeerLiveliness, log, make_executor, run_main
+from .convert import flower_msg, scenario_from_msg
+from .node_util import PeerLiveliness, follow_world, run_main
 
 
 class RetaskNode(Node):
@@ -80,11 +80,7 @@ class RetaskNode(Node):
     def publish_orphans(self, step: int) -> None:
         if self.scenario is None:
             return
-        s = self.scenario
-        flowers = [Flower(id=j, row=int(s.flower_row[j]), col=int(s.flower_col[j]),
-                          pollen=float(s.pollen[j]), priority=float(s.priority[j]),
-                          t_min=int(s.t_min[j]), t_max=int(s.t_max[j]), hard=bool(s.hard[j]),
-                          owner=owner) for j, owner in sorted(self.orphans.items())]
+        flowers = [flower_msg(self.scenario, j, owner) for j, owner in sorted(self.orphans.items())]
         self.pub_orphans.publish(OrphanList(step=int(step), orphans=flowers))
 
     # ------------------------------------------------------------------ claims
@@ -151,22 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         rclpy.init()
         node = RetaskNode(args.claim_timeout)
-        executor = make_executor(node)
-        started = time.monotonic()
-        try:
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.05)
-                node.tick()
-                if node.world.gone or (node.started and time.monotonic() - node.world_last_seen
-                                       > args.world_timeout):
-                    log("retask", "the world is gone; exiting")
-                    return 0
-                if node.scenario is None and time.monotonic() - started > args.startup_timeout:
-                    log("retask", "no world appeared; exiting")
-                    return 1
-        finally:
-            node.destroy_node()
-        return 0
+        def world_gone() -> bool:
+            silent = time.monotonic() - node.world_last_seen
+            return node.world.gone or (node.started and silent > args.world_timeout)
+        return follow_world(node, "retask", world_gone, joined=lambda: node.scenario is not None,
+                            startup_timeout=args.startup_timeout, on_tick=node.tick)
 
     return run_main(body)
 

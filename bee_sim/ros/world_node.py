@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -162,8 +161,8 @@ class WorldNode(Node):
                                + ("" if spawned else " (started with --no-spawn: are they running "
                                                      "in this ROS_DOMAIN_ID?)"))
 
-    def run(self, executor, rate: float | None, progress: bool, frame_hook=None) -> bool:
-        """Play the episode; True if it reached the horizon."""
+    def run(self, executor, rate: float | None, progress: bool, frame_hook=None) -> None:
+        """Play the episode to the horizon, or until every bee has failed."""
         w = self.world
         resend_every = min(0.25, self.step_timeout / 4)
         next_tick = time.monotonic()
@@ -246,7 +245,6 @@ class WorldNode(Node):
                              f"late {self.late}")
             if not w.alive[0].any():
                 break
-        return True
 
     def is_lost(self, bee: int) -> bool:
         """Silent for lost_timeout, or silent for longer than the liveliness lease with its
@@ -374,7 +372,6 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # we clean up on Ctrl-C
     children = Children()
     node = None
-    complete = False
     code = 1
     try:
         node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_timeout,
@@ -396,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
             from ..render import GifRecorder
             frames = GifRecorder(args.render)
         t0 = time.monotonic()
-        complete = node.run(executor, args.rate, not args.quiet, frames)
+        node.run(executor, args.rate, not args.quiet, frames)
         wall = time.monotonic() - t0
         result = node.finish(complete=True)
         code = 0
