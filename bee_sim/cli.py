@@ -131,9 +131,26 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+# Subcommands that live with their own layer: each module has `register(subparsers)`.
+EXTENSIONS = ("bee_agents.cli", "bee_sim.study.cli")
+
+
+def _register_extensions(sub) -> None:
+    import importlib
+    for name in EXTENSIONS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name is not None and name.startswith(exc.name):
+                continue  # that part is not installed (or not written yet)
+            raise
+        module.register(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bee-sim", description="The bee-foraging world.")
     sub = parser.add_subparsers(dest="command", required=True)
+    _register_extensions(sub)
 
     ep = sub.add_parser("episode", help="run one in-process episode and print its score")
     _config_args(ep)
