@@ -164,87 +164,101 @@ class WorldNode(Node):
     def run(self, executor, rate: float | None, progress: bool, frame_hook=None) -> None:
         """Play the episode to the horizon, or until every bee has failed."""
         w = self.world
-        resend_every = min(0.25, self.step_timeout / 4)
-        next_tick = time.monotonic()
+        tick = time.monotonic()
         if frame_hook:
             frame_hook(w)
-        while w.t < w.horizon:
-            t = self.step = w.t
+        while w.t < w.horizon and w.alive[0].any():
             step_start = time.perf_counter()
-            self.actions, self.assignment = {}, None
-            active = np.flatnonzero(w.alive[0])
-            for i in active:
-                self.publish(topics.observation(i), observation_to_msg(w.obs, int(i), t))
             if rate:
-                next_tick += 1.0 / rate
-                window = max(0.0, next_tick - time.monotonic())
-            else:
-                window = self.step_timeout
-            last_send = time.monotonic()
-            def resend() -> None:
-                nonlocal last_send
-                if time.monotonic() - last_send > resend_every:
-                    for i in active:
-                        if int(i) not in self.actions:
-                            self.publish(topics.observation(i),
-                                         observation_to_msg(w.obs, int(i), t, resend=True))
-                    last_send = time.monotonic()
-            def all_in() -> bool:  # every active bee answered, or is gone
-                return all(int(i) in self.actions or self.is_lost(int(i)) for i in active)
-            spin_until(executor, all_in, window, tick=0.002 if rate is None else 0.001,
-                       on_tick=resend)
-            if rate:  # real time: hold the step to its tick
-                spin_until(executor, lambda: False, max(0.0, next_tick - time.monotonic()))
-            acts = np.full((1, w.N), DO_NOTHING, dtype=np.int64)
-            claimers = []
-            for i in active:
-                i = int(i)
-                if i in self.actions:
-                    acts[0, i], claimed = self.actions[i]
-                    if claimed:
-                        claimers.append(i)
-                else:
-                    self.late += 1
-            self.applied.append(acts[0].tolist())
-            pending = w.begin_step(acts)
-            winners = None
-            if claimers and w.obs.orphan_mask.any():
-                winners = self.settle_claims(executor, claimers)
-            assigned = ([] if winners is None else
-                        [(int(w.obs.orphan_ids[0, k]), int(bee))
-                         for k, bee in enumerate(winners[0]) if bee != NO_WINNER])
-            owner_before = w.owner[0].copy()
-            res = w.end_step(pending, winners=winners)
-            self.adoptions += [(t, int(w.owner[0, j]), int(j))
-                               for j in np.flatnonzero(w.owner[0] != owner_before)]
-            self.publish(topics.STEPS, StepRecord(
-                step=t, actions=[int(a) for a in acts[0]],
-                acted=[bool(x) for x in res.acted[0]],
-                adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
-                rewards=[float(r) for r in res.reward[0]]))
-            for i in np.flatnonzero(res.failed[0]):
-                self.announce_failure(int(i))
-            lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.is_lost(int(i))]
-            if lost and not res.done:
-                w.lose(0, lost)
-                for i in lost:
-                    log("world", f"bee {i} is lost (its agent stopped answering): its tasks "
-                                 f"are orphans now")
-                    self.announce_failure(i)
+                tick += 1.0 / rate
+            acts, claimers = self.collect_actions(executor, deadline=(
+                tick if rate else time.monotonic() + self.step_timeout), hold=bool(rate))
+            res = self.apply_step(executor, acts, claimers)
             self.step_seconds.append(time.perf_counter() - step_start)
-            now = time.monotonic()
-            if now - self.markers_sent >= self.marker_period or w.t == w.horizon:
-                self.publish(topics.MARKERS, grid_markers(w, self.get_clock().now().to_msg()))
-                self.markers_sent = now
+            self.after_step(res, progress)
             if frame_hook:
                 frame_hook(w)
-            if progress and (w.t % max(1, w.horizon // 10) == 0 or w.t == w.horizon):
-                s = w.score(0)
-                log("world", f"step {w.t}/{w.horizon}  pollen {s.pollen:.0f}  flowers "
-                             f"{s.flowers}  failures {s.failures}  adopted {s.orphans_adopted}  "
-                             f"late {self.late}")
-            if not w.alive[0].any():
-                break
+
+    def collect_actions(self, executor, deadline: float, hold: bool) -> tuple[np.ndarray, list]:
+        """Send this step's observations; wait for every active bee (re-sending to the
+        silent ones) until the deadline. In real time (`hold`), the step lasts to its tick."""
+        w = self.world
+        t = self.step = w.t
+        self.actions, self.assignment = {}, None
+        active = [int(i) for i in np.flatnonzero(w.alive[0])]
+        for i in active:
+            self.publish(topics.observation(i), observation_to_msg(w.obs, i, t))
+        resend_every = min(0.25, self.step_timeout / 4)
+        last_send = time.monotonic()
+
+        def resend() -> None:
+            nonlocal last_send
+            if time.monotonic() - last_send > resend_every:
+                for i in active:
+                    if i not in self.actions:
+                        self.publish(topics.observation(i),
+                                     observation_to_msg(w.obs, i, t, resend=True))
+                last_send = time.monotonic()
+
+        def all_in() -> bool:  # every active bee answered, or is gone
+            return all(i in self.actions or self.is_lost(i) for i in active)
+
+        spin_until(executor, all_in, max(0.0, deadline - time.monotonic()),
+                   tick=0.001 if hold else 0.002, on_tick=resend)
+        if hold:
+            spin_until(executor, lambda: False, max(0.0, deadline - time.monotonic()))
+        acts = np.full((1, w.N), DO_NOTHING, dtype=np.int64)
+        claimers = []
+        for i in active:
+            if i in self.actions:
+                acts[0, i], claimed = self.actions[i]
+                if claimed:
+                    claimers.append(i)
+            else:
+                self.late += 1  # missed the deadline: does nothing this step
+        return acts, claimers
+
+    def apply_step(self, executor, acts: np.ndarray, claimers: list[int]):
+        """Apply the actions through the core, with the retask node's answer if bees claimed."""
+        w, t = self.world, self.step
+        self.applied.append(acts[0].tolist())
+        pending = w.begin_step(acts)
+        winners = None
+        if claimers and w.obs.orphan_mask.any():
+            winners = self.settle_claims(executor, claimers)
+        assigned = ([] if winners is None else
+                    [(int(w.obs.orphan_ids[0, k]), int(bee))
+                     for k, bee in enumerate(winners[0]) if bee != NO_WINNER])
+        owner_before = w.owner[0].copy()
+        res = w.end_step(pending, winners=winners)
+        self.adoptions += [(t, int(w.owner[0, j]), int(j))
+                           for j in np.flatnonzero(w.owner[0] != owner_before)]
+        self.publish(topics.STEPS, StepRecord(
+            step=t, actions=[int(a) for a in acts[0]], acted=[bool(x) for x in res.acted[0]],
+            adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
+            rewards=[float(r) for r in res.reward[0]]))
+        for i in np.flatnonzero(res.failed[0]):
+            self.announce_failure(int(i))
+        return res
+
+    def after_step(self, res, progress: bool) -> None:
+        """Fail the bees whose agents went silent; markers; progress."""
+        w = self.world
+        lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.is_lost(int(i))]
+        if lost and not res.done:
+            w.lose(0, lost)
+            for i in lost:
+                log("world", f"bee {i} is lost (its agent stopped answering): its tasks "
+                             f"are orphans now")
+                self.announce_failure(i)
+        now = time.monotonic()
+        if now - self.markers_sent >= self.marker_period or w.t == w.horizon:
+            self.publish(topics.MARKERS, grid_markers(w, self.get_clock().now().to_msg()))
+            self.markers_sent = now
+        if progress and (w.t % max(1, w.horizon // 10) == 0 or w.t == w.horizon):
+            s = w.score(0)
+            log("world", f"step {w.t}/{w.horizon}  pollen {s.pollen:.0f}  flowers {s.flowers}  "
+                         f"failures {s.failures}  adopted {s.orphans_adopted}  late {self.late}")
 
     def is_lost(self, bee: int) -> bool:
         """Silent for lost_timeout, or silent for longer than the liveliness lease with its
