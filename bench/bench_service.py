@@ -16,7 +16,18 @@ Three runs, one after the other, each in a ROS_DOMAIN_ID of its own:
    and waits for all 10 peers to answer with a BeeAction. Same QoS (topics.LOCKSTEP), same
    executor style (EventsExecutor driven by spin_once), same number of steps.
 
+For each run, the CPU time (utime + stime, from /proc) of every process over the timed steps
+is reported per step and role (`*_cpu_ms_per_step_*`). When the machine has fewer cores than
+processes, the step is bounded by that total over the number of cores, so the CPU ratio
+explains most of the latency ratio. RSS is sampled every 0.2 s during the timed steps, and PSS
+is read once at the end (shared libraries counted once).
+
 The goal: the service's per-step p50 within 2x of the ping-pong's (`goal_met`).
+
+Both use Fast DDS shared memory on one host. A concurrent test that deletes
+/dev/shm/fastrtps_* (tests/ros_helpers.clean_shm) breaks live runs, which then time out with
+"no hello from agents". To be safe from that, run the bench in a private /dev/shm:
+`unshare -m sh -c 'mount --make-rprivate /; mount -t tmpfs tmpfs /dev/shm; python bench/...'`.
 """
 
 from __future__ import annotations
@@ -50,7 +61,9 @@ NO_MARKERS = ("import sys; from visualization_msgs.msg import MarkerArray; "
 def observation_like_default():
     """A BeeObservation with the default config's array sizes (K=24 tasks, O=16 orphans)."""
     import array
+
     from bee_interfaces.msg import BeeObservation
+
     from bee_sim.config import load_config
     cfg = load_config(None)
     K, O, nf = cfg.env.max_tasks, cfg.env.max_orphans, 9
@@ -65,9 +78,10 @@ def observation_like_default():
 
 def run_peer(i: int) -> int:
     import rclpy
+    from bee_interfaces.msg import BeeAction, BeeObservation
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
-    from bee_interfaces.msg import BeeAction, BeeObservation
+
     from bee_sim.ros.topics import LOCKSTEP
     rclpy.init()
     node = rclpy.create_node(f"pp_peer_{i}")
@@ -92,8 +106,9 @@ def run_peer(i: int) -> int:
 
 def run_hub(steps: int, out: str) -> int:
     import rclpy
-    from rclpy.experimental import EventsExecutor
     from bee_interfaces.msg import BeeAction, BeeObservation
+    from rclpy.experimental import EventsExecutor
+
     from bee_sim.ros.topics import LOCKSTEP
     rclpy.init()
     node = rclpy.create_node("pp_hub")
@@ -168,7 +183,8 @@ def ros_env(domain: int) -> dict[str, str]:
 
 
 def children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], check=False,
+                         capture_output=True, text=True)
     return [int(x) for x in out.stdout.split()]
 
 
@@ -181,7 +197,7 @@ def cmdline(pid: int) -> str:
 
 def proc_kb(pid: int, path: str, key: str) -> int | None:
     try:
-        m = re.search(rf"^{key}:\s+(\d+) kB", Path(f"/proc/{pid}/{path}").read_text(), re.M)
+        m = re.search(rf"^{key}:\s+(\d+) kB", Path(f"/proc/{pid}/{path}").read_text(), re.MULTILINE)
     except OSError:
         return None
     return int(m.group(1)) if m else None
@@ -412,8 +428,13 @@ def main() -> None:
         result["pingpong_steps_per_s"] / result["service_steps_per_s"], 2)
     result["goal"] = "service per-step p50 within 2x of the bare ping-pong p50"
     result["goal_met"] = bool(s50 <= 2 * p50)
-    result["markers_ms_per_step"] = round(
-        1000 / result["service_steps_per_s"] - 1000 / result["service_no_markers_steps_per_s"], 3)
+    # the markers are published after step_seconds stops the clock (at 10 Hz at most), so
+    # their cost is the difference in the untimed part; the p50 difference of these two runs,
+    # which differ only in the markers, is this machine's run-to-run noise
+    result["markers_ms_per_step"] = round(result["service_untimed_ms_per_step"]
+                                          - result["service_no_markers_untimed_ms_per_step"], 3)
+    result["noise_p50_ms_between_the_two_service_runs"] = round(
+        abs(s50 - result["service_no_markers_step_ms_p50"]), 3)
     result["ratio_service_cpu_over_pingpong_cpu"] = round(
         result["service_cpu_ms_per_step_total"] / result["pingpong_cpu_ms_per_step_total"], 2)
     result["bench_runtime_s"] = round(time.monotonic() - t_start, 1)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import glob
 import itertools
 import json
 import os
@@ -16,7 +15,12 @@ _ids = itertools.count()
 
 
 def ros_env(**extra: str) -> dict[str, str]:
-    """The environment with a ROS_DOMAIN_ID no other test (or test run) is using."""
+    """The environment with a ROS_DOMAIN_ID no other test (or test run) is using.
+
+    Tests that kill processes pass FASTDDS_BUILTIN_TRANSPORTS=UDPv4: a process killed with
+    SIGKILL then leaves no Fast DDS files in /dev/shm, so there is nothing to clean up (and
+    deleting shared-memory files by pattern would break other live runs on this machine).
+    """
     domain = 1 + (os.getpid() * 7 + next(_ids)) % 200
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", **extra)
     env.pop("ROS_LOCALHOST_ONLY", None)
@@ -94,16 +98,6 @@ class _LineReader:
 
 
 _readers: dict[int, _LineReader] = {}
-
-
-def clean_shm() -> None:
-    """kill -9 leaves Fast DDS files in /dev/shm; tests that kill clean their own."""
-    for pattern in ("/dev/shm/fastrtps_*", "/dev/shm/sem.fastrtps_*"):
-        for path in glob.glob(pattern):
-            try:
-                os.unlink(path)
-            except OSError:
-                pass
 
 
 def stop(proc: subprocess.Popen) -> None:

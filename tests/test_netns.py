@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_helpers import ros_env, world_cmd
 
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from ros_helpers import ros_env, world_cmd
 
 PRESET, SEED, HORIZON = "tiny", 3, 60
 AGENT_HOSTS = {"b": (0, 1), "c": (2, 3)}  # the tiny config has 4 bees
@@ -44,7 +44,7 @@ PASSED = ("PATH", "AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH", "ROS_DOM
 
 
 def sh(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+    proc = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=30)
     if check and proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {proc.returncode}: {proc.stderr.strip()}")
     return proc
@@ -107,11 +107,8 @@ class Net:
         self.procs.append(proc)
         return proc
 
-    def down(self) -> None:
-        """Stop whatever still runs inside, then delete the namespaces (and so the links).
-
-        UDPv4-only processes make no Fast DDS files in /dev/shm, so there is nothing to clean
-        there, and a blanket clean would break other runs' live shared-memory ports."""
+    def stop_all(self) -> None:
+        """Ctrl-C every process this test started; kill what has not left after 10 s."""
         for proc in self.procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -121,6 +118,14 @@ class Net:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        self.procs.clear()
+
+    def down(self) -> None:
+        """Stop whatever still runs inside, then delete the namespaces (and so the links).
+
+        UDPv4-only processes make no Fast DDS files in /dev/shm, so there is nothing to clean
+        there, and a blanket clean would break other runs' live shared-memory ports."""
+        self.stop_all()
         for ns in self.all_ns:
             for pid in sh("ip", "netns", "pids", ns, check=False).stdout.split():
                 try:  # only processes of this test can be in these namespaces
@@ -237,9 +242,5 @@ def test_with_the_links_down_the_world_gets_no_agents(net, tmp_path):
         assert time.monotonic() - t0 < 20
         assert all(proc.poll() is None for proc in agents), "agents should still be waiting"
     finally:
-        for proc in net.procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in net.procs:
-            proc.wait(timeout=10)
+        net.stop_all()
         net.set_hosts_link("up")

@@ -13,8 +13,8 @@ import pytest
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from ros_helpers import (alive, children_of, clean_shm, cmdline, ros_env, run_world, stop,
-                         wait_for_line, world_cmd)
+from ros_helpers import (alive, children_of, cmdline, ros_env, run_world, stop, wait_for_line,
+                         world_cmd)
 
 
 def in_process(preset: str, seed: int, *overrides: str):
@@ -39,7 +39,7 @@ def test_tiny_run_adopts_orphans_through_the_retask_node(tmp_path):
 
 
 def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
-    env = ros_env()
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     summary = tmp_path / "s.json"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "1", "--horizon", "400",
                                       "--set", "failures.fraction=0.0", "--rate", "100",
@@ -65,12 +65,11 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
         assert not [p for p in children_of(proc.pid) if alive(p)], "stray processes"
     finally:
         stop(proc)
-        clean_shm()
 
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
     from bee_sim.ros.recording import read_recording
-    env = ros_env()
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "cut.mcap"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
                                       "--record", str(run), "--quiet"),
@@ -96,7 +95,6 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
         for p in children_of(proc.pid):
             import os
             os.kill(p, signal.SIGKILL)
-        clean_shm()
 
 
 ATTACKER = r"""
@@ -156,7 +154,7 @@ def test_ros2_run_resolves_through_the_ament_index():
 
 def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
     from bee_sim.ros.recording import read_recording
-    env = ros_env()
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "run.mcap"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "100",
                                       "--record", str(run), "--quiet"),
@@ -175,4 +173,26 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
         assert not [p for p in kids if alive(p)], "the world left processes behind"
     finally:
         stop(proc)
-        clean_shm()
+
+
+def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
+    import json
+    import os
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    summary = tmp_path / "s.json"
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "3", "--rate", "20",
+                                      "--claim-timeout", "0.5", "--no-record", "--quiet",
+                                      "--summary-json", str(summary)),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        retask = next(p for p in children_of(proc.pid) if cmdline(p).rstrip().endswith("retask"))
+        os.kill(retask, signal.SIGKILL)
+        wait_for_line(proc, "settles claims itself", 30)
+        assert proc.wait(timeout=60) == 0
+        result = json.loads(summary.read_text())
+        expected = in_process("tiny", 3)
+        assert expected.score.orphans_adopted > 0
+        assert result["score"] == expected.score.to_dict()  # the same rule, the same claims
+    finally:
+        stop(proc)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import array
 import json
+import math
 
 import numpy as np
 import yaml
@@ -76,25 +77,27 @@ def observation_to_msg(obs: Observation, bee: int, step: int, resend: bool = Fal
 def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) -> Observation:
     """One bee's observation as a (1, 1, ...) batch, the shape every policy takes.
 
-    Raises ValueError if the arrays do not have the sizes the config promises.
+    Raises ValueError if the arrays do not have the sizes the config promises. This runs in
+    every agent at every step, so each array is converted exactly once.
     """
-    K, O = max_tasks, max_orphans
-    def arr(field, dtype, shape):
-        data = np.frombuffer(getattr(msg, field), dtype=dtype)
-        if data.size != int(np.prod(shape)):
+    K, O, F = max_tasks, max_orphans, 9
+
+    def arr(field: str, src, dst, shape: tuple[int, ...]) -> np.ndarray:
+        data = np.frombuffer(getattr(msg, field), dtype=src)
+        if data.size != math.prod(shape):
             raise ValueError(f"observation.{field} has {data.size} values, expected "
-                             f"{int(np.prod(shape))}")
-        return data.reshape(shape).copy()
-    nf = 9
+                             f"{math.prod(shape)}")
+        return data.astype(dst).reshape(shape)  # astype copies: the message may be reused
+
     return Observation(
-        bee=arr("bee_state", np.float32, (1, 1, 6)),
-        tasks=arr("tasks", np.float32, (1, 1, K, nf)),
-        task_mask=arr("task_mask", np.uint8, (1, 1, K)).astype(np.int8),
-        orphans=arr("orphans", np.float32, (1, 1, O, nf)),
-        orphan_mask=arr("orphan_mask", np.uint8, (1, 1, O)).astype(np.int8),
-        action_mask=arr("action_mask", np.uint8, (1, 1, 3 + K)).astype(np.int8),
-        task_ids=arr("task_ids", np.int32, (1, 1, K)).astype(np.int64),
-        orphan_ids=arr("orphan_ids", np.int32, (1, O)).astype(np.int64))
+        bee=arr("bee_state", np.float32, np.float32, (1, 1, 6)),
+        tasks=arr("tasks", np.float32, np.float32, (1, 1, K, F)),
+        task_mask=arr("task_mask", np.uint8, np.int8, (1, 1, K)),
+        orphans=arr("orphans", np.float32, np.float32, (1, 1, O, F)),
+        orphan_mask=arr("orphan_mask", np.uint8, np.int8, (1, 1, O)),
+        action_mask=arr("action_mask", np.uint8, np.int8, (1, 1, 3 + K)),
+        task_ids=arr("task_ids", np.int32, np.int64, (1, 1, K)),
+        orphan_ids=arr("orphan_ids", np.int32, np.int64, (1, O)))
 
 
 # ---------------------------------------------------------------- summary

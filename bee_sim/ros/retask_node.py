@@ -106,8 +106,12 @@ class RetaskNode(Node):
         if w is None or self.cfg is None:
             return
         got = self.claims.get(int(w.step), {})
-        if not force and any(int(b) not in got for b in w.claimers):
+        missing = [int(b) for b in w.claimers if int(b) not in got]
+        if missing and not force:
             return
+        if missing:
+            self.get_logger().warning(f"step {w.step}: no claim from bees {missing} within "
+                                      f"{self.claim_timeout} s; settling without them")
         n_bees, slots = self.scenario.n_bees, list(w.orphans)
         slot_of = {int(f): k for k, f in enumerate(slots) if f >= 0}
         scores = np.zeros((n_bees, len(slots)))

@@ -35,7 +35,7 @@ from bee_interfaces.msg import ClaimWindow, FailureEvent, StepRecord
 
 from ..config import ConfigError, load_config
 from ..core import CAUSES, DO_NOTHING, HARVEST, World, generate
-from ..core.claims import NO_WINNER
+from ..core.claims import NO_WINNER, resolve_claims
 from . import topics
 from .convert import observation_to_msg, scenario_to_msg, summary_msg
 from .markers import grid_markers
@@ -69,13 +69,17 @@ class WorldNode(Node):
                                  self.on_assignment, topics.ASSIGNMENTS.qos)
         self.create_subscription(topics.HELLO.msg_class(), topics.HELLO.name, self.on_hello,
                                  topics.HELLO.qos)
-        for t in (topics.CLAIMS, topics.ORPHANS):  # heard only to be recorded
-            self.create_subscription(t.msg_class(), t.name,
-                                     lambda msg, name=t.name: self.record(name, msg), t.qos)
+        self.create_subscription(topics.CLAIMS.msg_class(), topics.CLAIMS.name, self.on_claim,
+                                 topics.CLAIMS.qos)
+        self.create_subscription(topics.ORPHANS.msg_class(), topics.ORPHANS.name,
+                                 lambda msg: self.record(topics.ORPHANS.name, msg),
+                                 topics.ORPHANS.qos)
         # episode state
         self.step = -1
         self.actions: dict[int, tuple[int, bool]] = {}
         self.assignment = None
+        self.claims: dict[int, object] = {}  # this step's claims, by bee
+        self.retask_silent_logged = False
         self.hello_agents: set[int] = set()
         self.hello_retask = False
         self.last_answer = np.full(n, np.inf)  # monotonic time of each bee's last answer
@@ -136,6 +140,14 @@ class WorldNode(Node):
             self.actions[bee] = (a, bool(msg.claimed))
             self.last_answer[bee] = time.monotonic()
 
+    def on_claim(self, msg) -> None:
+        """Claims are the retask node's to settle; the world keeps this step's in case it is
+        silent, and then settles them itself with the same rule."""
+        self.record(topics.CLAIMS.name, msg)
+        if msg.step == self.step and 0 <= msg.bee < self.world.N \
+                and len(msg.flowers) == len(msg.scores):
+            self.claims[int(msg.bee)] = msg
+
     def on_assignment(self, msg) -> None:
         self.record(topics.ASSIGNMENTS.name, msg)
         if msg.step == self.step and len(msg.flowers) == len(msg.bees):
@@ -169,8 +181,8 @@ class WorldNode(Node):
             frame_hook(w)
         while w.t < w.horizon and w.alive[0].any():
             step_start = time.perf_counter()
-            if rate:
-                tick += 1.0 / rate
+            if rate:  # one step per tick; after a stall, restart the schedule from now
+                tick = max(tick + 1.0 / rate, time.monotonic())
             acts, claimers = self.collect_actions(executor, deadline=(
                 tick if rate else time.monotonic() + self.step_timeout), hold=bool(rate))
             res = self.apply_step(executor, acts, claimers)
@@ -184,7 +196,7 @@ class WorldNode(Node):
         silent ones) until the deadline. In real time (`hold`), the step lasts to its tick."""
         w = self.world
         t = self.step = w.t
-        self.actions, self.assignment = {}, None
+        self.actions, self.assignment, self.claims = {}, None, {}
         active = [int(i) for i in np.flatnonzero(w.alive[0])]
         for i in active:
             self.publish(topics.observation(i), observation_to_msg(w.obs, i, t))
@@ -201,6 +213,8 @@ class WorldNode(Node):
                 last_send = time.monotonic()
 
         def all_in() -> bool:  # every active bee answered, or is gone
+            if len(self.actions) == len(active):
+                return True
             return all(i in self.actions or self.is_lost(i) for i in active)
 
         spin_until(executor, all_in, max(0.0, deadline - time.monotonic()),
@@ -275,10 +289,13 @@ class WorldNode(Node):
             step=self.step, orphans=[int(f) for f in w.obs.orphan_ids[0]],
             active=[int(i) for i in np.flatnonzero(active[0])], claimers=claimers))
         spin_until(executor, lambda: self.assignment is not None, self.claim_timeout, tick=0.001)
-        winners = np.full((1, w.O), NO_WINNER, dtype=np.int64)
         if self.assignment is None:
-            log("world", f"step {self.step}: no answer from the retask node; no adoption")
-            return winners
+            if not self.retask_silent_logged:
+                log("world", f"step {self.step}: no answer from the retask node; the world "
+                             f"settles claims itself while it is silent")
+                self.retask_silent_logged = True
+            return self.settle_here(active, listed)
+        winners = np.full((1, w.O), NO_WINNER, dtype=np.int64)
         slot = {int(f): k for k, f in enumerate(w.obs.orphan_ids[0]) if f >= 0}
         for f, bee in zip(self.assignment.flowers, self.assignment.bees):
             k = slot.get(int(f))
@@ -288,6 +305,17 @@ class WorldNode(Node):
                 self.reject(int(bee), "an impossible assignment",
                             f"flower {f} to bee {bee}")
         return winners
+
+    def settle_here(self, active: np.ndarray, listed: np.ndarray) -> np.ndarray:
+        """The retask node's rule, applied to the claims the world heard this step."""
+        w = self.world
+        slot = {int(f): k for k, f in enumerate(w.obs.orphan_ids[0]) if f >= 0}
+        scores = np.zeros((1, w.N, w.O))
+        for bee, claim in self.claims.items():
+            for f, v in zip(claim.flowers, claim.scores):
+                if int(f) in slot:
+                    scores[0, bee, slot[int(f)]] = v
+        return resolve_claims(scores, active, listed, self.cfg.retask.adopt_threshold)
 
     def announce_failure(self, bee: int) -> None:
         w = self.world
