@@ -9,11 +9,13 @@ PACKAGE = "bee_sim"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.core", f"{PACKAGE}.ros", "bee_agents", "bee_retask"],
+    packages=[PACKAGE, f"{PACKAGE}.core", f"{PACKAGE}.ros", f"{PACKAGE}.milp",
+              f"{PACKAGE}.study", "bee_agents", "bee_retask"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/checkpoints", sorted(glob("checkpoints/*.pt"))),
         ("bin", ["scripts/ros2", "scripts/bee-sim"]),
     ],
     python_requires=">=3.10",
@@ -31,6 +33,7 @@ setup(
             "retask = bee_sim.ros.retask_node:main",
             "inspect = bee_sim.ros.inspect_main:main",
             "replay = bee_sim.ros.replay_main:main",
+            "milp = bee_sim.ros.milp_main:main",
         ],
     },
 )

@@ -1,1 +1,2 @@
-"""The neural retasking network for orphaned tasks: see issue 4. Empty for now."""
+"""The neural retasking network for orphaned tasks (sec. 4.8): pair features, the network, its
+counterfactual labels and training. See docs/learners.md."""

@@ -40,7 +40,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
     from .policies import make_policy
 
     cfg = _load(args)
-    policy = make_policy(args.policy, cfg, seed=args.seed)
+    policy = make_policy(args.policy, cfg, seed=args.seed, checkpoint=args.checkpoint)
     scenario = generate(cfg, args.seed)
     hooks = []
     recorder = None
@@ -154,7 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ep = sub.add_parser("episode", help="run one in-process episode and print its score")
     _config_args(ep)
-    ep.add_argument("--policy", default="greedy", help="random or greedy (default greedy)")
+    ep.add_argument("--policy", default="greedy",
+                    help="random, greedy, ddqn or pg (default greedy)")
+    ep.add_argument("--checkpoint", default=None, metavar="PATH",
+                    help="weights of a learned policy (default checkpoints/<policy>.pt)")
     ep.add_argument("--render", default=None, metavar="OUT",
                     help="write an animated .gif of the episode (or a .png of its last step)")
     ep.add_argument("--render-every", type=int, default=1, metavar="K",

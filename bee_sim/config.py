@@ -117,10 +117,20 @@ class DDQNConfig:
     batch: int = _spec(1, 10**6)
     epsilon_start: float = _spec(0.0, 1.0)
     epsilon_end: float = _spec(0.0, 1.0)
+    epsilon_fraction: float = _spec(0.0, 1.0, lo_open=True)
     target_update: int = _spec(1, 10**9)
     grad_clip: float = _spec(0.0, None, lo_open=True)
     embed_dim: int = _spec(8, 65536)
     heads: int = _spec(1, 1024)
+    learning_starts: int = _spec(1, 10**9)
+    update_every: int = _spec(1, 10**6)
+    reward_scale: float = _spec(0.0, None, lo_open=True)
+    resource_goal_mask: bool = _spec()
+    distance_shaping: bool = _spec()
+    pos_freqs: int = _spec(1, 64)
+    query_dim: int = _spec(1, 65536)
+    time_scale: float = _spec(1.0, None, lo_open=True)
+    harvest_range: float = _spec(0.0, None)
 
 
 @dataclass(frozen=True)
@@ -133,11 +143,42 @@ class PGConfig:
     grad_clip: float = _spec(0.0, None, lo_open=True)
     embed_dim: int = _spec(8, 65536)
     heads: int = _spec(1, 1024)
+    reward_scale: float = _spec(0.0, None, lo_open=True)
+    normalize_advantage: bool = _spec()
+    resource_goal_mask: bool = _spec()
+    distance_shaping: bool = _spec()
+    retask_coef: float = _spec(0.0, None)
+    pos_freqs: int = _spec(1, 64)
+    query_dim: int = _spec(1, 65536)
+    time_scale: float = _spec(1.0, None, lo_open=True)
+    harvest_range: float = _spec(0.0, None)
 
 
 @dataclass(frozen=True)
 class TrainingConfig:
     episodes: int = _spec(1, 10**9)
+    seed: int = _spec(0, 2**63 - 1)
+    envs: int = _spec(1, 100000)
+    eval_every: int = _spec(1, 10**9)
+    eval_scenarios: int = _spec(1, 100000)
+    eval_seed: int = _spec(0, 2**63 - 1)
+    threads: int = _spec(1, 1024)
+    save_dtype: str = _spec(choices=("float32", "float16"))
+
+
+@dataclass(frozen=True)
+class RetaskNetConfig:
+    embed_dim: int = _spec(4, 65536)
+    heads: int = _spec(1, 1024)
+    lr: float = _spec(0.0, 1.0, lo_open=True)
+    l2: float = _spec(0.0, None)
+    epochs: int = _spec(1, 10**6)
+    batch: int = _spec(1, 10**7)
+    label_scenarios: int = _spec(1, 10**6)
+    label_margin: float = _spec(0.0, None)
+    path_scale: float = _spec(0.0, None, lo_open=True)
+    unreachable_detour: float = _spec(0.0, None)
+    urgent_above: float = _spec(0.0, 1.0)
     seed: int = _spec(0, 2**63 - 1)
 
 
@@ -161,6 +202,7 @@ class Config:
     ddqn: DDQNConfig
     pg: PGConfig
     training: TrainingConfig
+    retask_net: RetaskNetConfig
     evaluation: EvaluationConfig
     source: str = field(default="<dict>", compare=False)
 
@@ -291,7 +333,7 @@ def _check_relations(cfg: Config) -> None:
                           f"{b.energy_max}, got {b.energy_min}")
     if cfg.ddqn.epsilon_end > cfg.ddqn.epsilon_start:
         raise ConfigError(f"{src}: ddqn.epsilon_end: expected <= ddqn.epsilon_start")
-    for name in ("ddqn", "pg"):
+    for name in ("ddqn", "pg", "retask_net"):
         sec = getattr(cfg, name)
         if sec.embed_dim % sec.heads:
             raise ConfigError(f"{src}: {name}.heads: must divide {name}.embed_dim="

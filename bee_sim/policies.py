@@ -96,14 +96,31 @@ class GreedyPolicy:
         return np.where(want, score, 0.0)
 
 
-POLICIES: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "greedy": GreedyPolicy}
+def _learned(algo: str) -> Callable[..., Policy]:
+    """The learned policies (bee_agents), imported only when asked for: torch is not loaded
+    for random or greedy. They read checkpoints/<algo>.pt unless given a checkpoint path."""
+    def factory(cfg: Config, seed: int | None = 0, checkpoint: str | None = None) -> Policy:
+        from bee_agents.policy import make_learned
+        return make_learned(algo, cfg, seed, checkpoint=checkpoint)
+    return factory
 
 
-def make_policy(name: str, cfg: Config, seed: int | None = 0) -> Policy:
-    """A policy by name; the learned ones register here when their package is installed."""
+POLICIES: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "greedy": GreedyPolicy,
+                                              "ddqn": _learned("ddqn"), "pg": _learned("pg")}
+LEARNED = ("ddqn", "pg")
+
+
+def make_policy(name: str, cfg: Config, seed: int | None = 0,
+                checkpoint: str | None = None) -> Policy:
+    """A policy by name; `checkpoint` is the weights file of a learned one (ddqn, pg)."""
     try:
         factory = POLICIES[name]
     except KeyError:
         raise ValueError(f"unknown policy {name!r}: expected one of "
                          f"{', '.join(sorted(POLICIES))}") from None
+    if checkpoint is not None:
+        if name not in LEARNED:
+            raise ValueError(f"--checkpoint applies to the learned policies "
+                             f"({', '.join(LEARNED)}), not {name!r}")
+        return factory(cfg, seed, checkpoint=checkpoint)
     return factory(cfg, seed)

@@ -8,7 +8,8 @@ import pytest
 
 from bee_sim.config import ConfigError, config_dir, load_config
 
-PRESETS = sorted(p.stem for p in config_dir().glob("*.yaml"))
+# world presets; experiment*.yaml are study files with a schema of their own (bee_sim.study)
+PRESETS = sorted(p.stem for p in config_dir().glob("*.yaml") if not p.stem.startswith("experiment"))
 
 
 @pytest.mark.parametrize("preset", PRESETS)

@@ -14,8 +14,9 @@ LAYERS = [
     ["bee_sim/core"],
     ["bee_sim/render.py"],                       # draws core state; no rules of its own
     ["bee_sim/env.py", "bee_sim/vector_env.py"],
-    ["bee_sim/policies.py", "bee_sim/episode.py", "bee_agents", "bee_retask"],
-    ["bee_sim/ros"],                             # the ROS 2 service
+    ["bee_sim/policies.py", "bee_sim/episode.py", "bee_agents", "bee_retask",
+     "bee_sim/milp"],                            # the MILP imports only config and core
+    ["bee_sim/ros", "bee_sim/study"],            # the ROS 2 service; the evaluation study
     ["bee_sim/cli.py"],
 ]
 

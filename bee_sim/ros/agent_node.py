@@ -30,9 +30,11 @@ from .node_util import PeerLiveliness, follow_world, run_main
 
 
 class AgentNode(Node):
-    def __init__(self, bee: int, policy: str | None, world_timeout: float):
+    def __init__(self, bee: int, policy: str | None, world_timeout: float,
+                 checkpoint: str | None = None):
         super().__init__(f"bee_{bee}")
         self.bee = bee
+        self.checkpoint = checkpoint
         self.policy_name = policy
         self.policy = None
         self.cfg = None
@@ -61,7 +63,7 @@ class AgentNode(Node):
             return
         _, self.cfg = scenario_from_msg(msg)
         name = self.policy_name or msg.policy
-        self.policy = make_policy(name, self.cfg, seed=int(msg.seed))
+        self.policy = make_policy(name, self.cfg, seed=int(msg.seed), checkpoint=self.checkpoint)
         self.policy.reset(int(msg.seed))
         self.policy_name = name
         self.last_heard = time.monotonic()
@@ -111,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agent", description="One bee of the bee_sim service.")
     parser.add_argument("--bee", type=int, required=True, help="the bee this process plays")
     parser.add_argument("--policy", default=None,
-                        help="random or greedy (default: the policy the world names)")
+                        help="random, greedy, ddqn or pg (default: the policy the world names)")
+    parser.add_argument("--checkpoint", default=None, metavar="PATH",
+                        help="weights of a learned policy (default checkpoints/<policy>.pt)")
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
@@ -120,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)
-        node = AgentNode(args.bee, args.policy, args.world_timeout)
+        node = AgentNode(args.bee, args.policy, args.world_timeout, args.checkpoint)
         def world_gone() -> bool:
             silent = time.monotonic() - node.last_heard
             return node.world.gone or (node.last_step >= 0 and silent > args.world_timeout)

@@ -1,0 +1,223 @@
+"""The spatiotemporal encoder stack of sec. 4.3-4.5, shared by the DDQN and PG agents.
+
+Input is one bee's local observation (its own features, its own task set), flattened over
+batch and bees: A = B * N agents. Nothing here looks at another bee's slice, so a bee in its
+own ROS 2 process computes exactly what the batched trainer computes for it.
+
+    SpatialEncoder   sinusoidal position encoding (eq. 13, omega_k = 2^k) + the five distance
+                     statistics, fused by a learned sigmoid gate; the harvestability flag h_j
+                     is the observation's `in_reach` feature and enters the flower MLP.
+    TemporalEncoder  log-spaced sinusoidal time embedding -> MLP_time = t_embed; per-flower
+                     urgency u_j and hard flag w_j come with the observation (the core computes
+                     u_j = 1 - max(0, t_max - t)/T once, for every layer).
+    TaskAwareEncoder h_bee = MLP_bee(x_bee) + s_spatial + t_embed;
+                     h_tasks = Attention(q, {MLP_task([x_flower; u_j; w_j; h_j]) + s_spatial_j})
+                     with a learnable query q (permutation invariant, any task-set size);
+                     z = MLP_z([h_bee; h_tasks]).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bee_sim.core.world import BEE_FEATURES, FLOWER_FEATURES, Observation
+
+BEE = {n: i for i, n in enumerate(BEE_FEATURES)}
+FL = {n: i for i, n in enumerate(FLOWER_FEATURES)}
+BEE_IN = ("x", "y", "load", "terminated", "energy")          # x_bee in R^5 (Table 3)
+BEE_IDX = [BEE[n] for n in BEE_IN]
+
+
+@dataclass
+class ObsTensors:
+    """One observation as flat tensors: A = B * N agents."""
+    bee: torch.Tensor          # (A, 6) float
+    tasks: torch.Tensor        # (A, K, 9) float
+    task_mask: torch.Tensor    # (A, K) bool
+    action_mask: torch.Tensor  # (A, 3 + K) bool
+
+
+def obs_tensors(obs: Observation) -> ObsTensors:
+    """Flatten an Observation's (B, N, ...) arrays to (B * N, ...) tensors."""
+    B, N = obs.bee.shape[:2]
+    A = B * N
+    return ObsTensors(
+        bee=torch.from_numpy(np.ascontiguousarray(obs.bee.reshape(A, -1), dtype=np.float32)),
+        tasks=torch.from_numpy(np.ascontiguousarray(obs.tasks.reshape(A, *obs.tasks.shape[2:]),
+                                                    dtype=np.float32)),
+        task_mask=torch.from_numpy(obs.task_mask.reshape(A, -1) > 0),
+        action_mask=torch.from_numpy(obs.action_mask.reshape(A, -1) > 0))
+
+
+def mlp(n_in: int, n_hidden: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, n_hidden), nn.ReLU(), nn.Linear(n_hidden, n_out))
+
+
+def wrapped_distance(ax, ay, bx, by, grid: int) -> torch.Tensor:
+    """Manhattan distance in cells with wrapping columns (the reach metric of docs/rules.md)."""
+    dx = (ax - bx).abs()
+    dx = torch.minimum(dx, grid - dx)
+    return dx + (ay - by).abs()
+
+
+class SpatialEncoder(nn.Module):
+    """s_spatial = alpha * h_pos + (1 - alpha) * h_dist, per entity (sec. 4.4)."""
+
+    def __init__(self, d: int, grid: int, n_freqs: int, harvest_range: float):
+        super().__init__()
+        self.grid, self.harvest_range = grid, harvest_range
+        self.register_buffer("omega", 2.0 ** torch.arange(n_freqs, dtype=torch.float32))
+        self.pos = nn.Linear(4 * n_freqs, d)
+        self.dist = nn.Sequential(nn.Linear(5, d), nn.ReLU())
+        self.gate = nn.Linear(2 * d, d)
+
+    def position_encoding(self, xy_cells: torch.Tensor) -> torch.Tensor:
+        """Eq. 13: sin / cos of p * omega_k / g for p = x and p = y."""
+        arg = xy_cells[..., :, None] * self.omega / self.grid          # (..., 2, F)
+        return torch.cat([arg.sin(), arg.cos()], dim=-1).flatten(-2)   # (..., 4F)
+
+    def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Five statistics of each entity's distances to the other valid entities:
+        min, mean, max, std (normalised by g) and the fraction within harvest range."""
+        d = wrapped_distance(xy[..., :, None, 0], xy[..., :, None, 1],
+                             xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
+        n = xy.shape[-2]
+        other = valid[..., None, :] & ~torch.eye(n, dtype=torch.bool, device=xy.device)
+        cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
+        has = other.any(-1)
+        dn = d / self.grid
+        mean = (dn * other).sum(-1) / cnt
+        var = (((dn - mean[..., None]) ** 2) * other).sum(-1) / cnt
+        big = torch.finfo(xy.dtype).max
+        dmin = torch.where(other, dn, big).amin(-1)
+        dmax = torch.where(other, dn, -big).amax(-1)
+        near = ((d <= self.harvest_range) & other).sum(-1) / cnt
+        stats = torch.stack([dmin, mean, dmax, var.sqrt(), near], dim=-1)
+        return torch.where(has[..., None], stats, torch.zeros_like(stats))
+
+    def forward(self, xy_cells: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        h_pos = self.pos(self.position_encoding(xy_cells))
+        h_dist = self.dist(self.distance_stats(xy_cells, valid))
+        alpha = torch.sigmoid(self.gate(torch.cat([h_pos, h_dist], dim=-1)))
+        return alpha * h_pos + (1 - alpha) * h_dist
+
+
+class TemporalEncoder(nn.Module):
+    """t_embed = MLP_time(sinusoids of t at nu_k = exp(-k log(T_max) / (d/2))) (sec. 4.5).
+
+    t is the observation's t/T times `time_scale` steps, so one network serves every horizon
+    (all time features in the observation are fractions of T)."""
+
+    def __init__(self, d: int, time_scale: float):
+        super().__init__()
+        self.time_scale = time_scale
+        half = d // 2
+        self.register_buffer("nu", torch.exp(-torch.arange(half, dtype=torch.float32)
+                                             * math.log(time_scale) / half))
+        self.mlp = mlp(2 * half, d, d)
+
+    def forward(self, t_frac: torch.Tensor) -> torch.Tensor:
+        arg = (t_frac * self.time_scale)[..., None] * self.nu
+        return self.mlp(torch.cat([arg.sin(), arg.cos()], dim=-1))
+
+    @staticmethod
+    def flower_terms(tasks: torch.Tensor) -> torch.Tensor:
+        """[u_j, w_j] per flower, as the observation carries them."""
+        return tasks[..., [FL["urgency"], FL["hard"]]]
+
+
+class MHA(nn.Module):
+    """Multi-head attention (scaled dot product), lean enough for a per-agent forward pass
+    well under a millisecond. `pad` (A, L) is True for keys to ignore."""
+
+    def __init__(self, d: int, heads: int):
+        super().__init__()
+        self.h = heads
+        self.q = nn.Linear(d, d)
+        self.kv = nn.Linear(d, 2 * d)
+        self.o = nn.Linear(d, d)
+
+    def forward(self, q: torch.Tensor, kv: torch.Tensor,
+                pad: torch.Tensor | None = None) -> torch.Tensor:
+        A, Lq, d = q.shape
+        L, h = kv.shape[1], self.h
+        Q = self.q(q).view(A, Lq, h, d // h).transpose(1, 2)
+        K, V = self.kv(kv).view(A, L, 2, h, d // h).permute(2, 0, 3, 1, 4)
+        mask = None if pad is None else ~pad[:, None, None, :]
+        out = F.scaled_dot_product_attention(Q, K, V, attn_mask=mask)
+        return self.o(out.transpose(1, 2).reshape(A, Lq, d))
+
+
+class AttentionPool(nn.Module):
+    """Multi-head attention of a learnable query over a masked set, plus a learnable null
+    entry that is always present (an empty task set pools to it, never to NaN)."""
+
+    def __init__(self, d: int, heads: int, query_dim: int):
+        super().__init__()
+        self.query = nn.Parameter(torch.randn(query_dim) * 0.1)
+        self.q_proj = nn.Linear(query_dim, d)
+        self.null = nn.Parameter(torch.zeros(d))
+        self.attn = MHA(d, heads)
+
+    def forward(self, items: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        A = items.shape[0]
+        q = self.q_proj(self.query).expand(A, 1, -1)
+        return attend(self.attn, q, items, mask, self.null)[:, 0]
+
+
+def attend(attn: MHA, q: torch.Tensor, items: torch.Tensor,
+           mask: torch.Tensor, null: torch.Tensor) -> torch.Tensor:
+    """attn(q, items) over the valid items and the null entry."""
+    A = items.shape[0]
+    kv = torch.cat([null.expand(A, 1, -1), items], dim=1)
+    pad = torch.cat([torch.zeros(A, 1, dtype=torch.bool, device=mask.device), ~mask], dim=1)
+    return attn(q, kv, pad)
+
+
+@dataclass
+class Encoded:
+    z: torch.Tensor         # (A, d) the state embedding
+    h_bee: torch.Tensor     # (A, d)
+    flowers: torch.Tensor   # (A, K, d) flower tokens
+    dist: torch.Tensor      # (A, K) bee-to-flower distance in cells
+    in_reach: torch.Tensor  # (A, K) the harvestability flag h_j
+
+
+class TaskAwareEncoder(nn.Module):
+    """z_i from x_bee and the task set (sec. 4.3), with the spatial and temporal encoders."""
+
+    def __init__(self, d: int, heads: int, grid: int, enc):
+        super().__init__()
+        self.grid = grid
+        self.spatial = SpatialEncoder(d, grid, enc.pos_freqs, enc.harvest_range)
+        self.temporal = TemporalEncoder(d, enc.time_scale)
+        self.bee_mlp = mlp(len(BEE_IN), d, d)
+        self.task_mlp = mlp(len(FLOWER_FEATURES), d, d)  # [x_flower(6); u_j; w_j; h_j]
+        self.pool = AttentionPool(d, heads, enc.query_dim)
+        self.z_mlp = mlp(2 * d, d, d)
+
+    def forward(self, o: ObsTensors) -> Encoded:
+        g1 = self.grid - 1
+        bee_xy = o.bee[:, [BEE["x"], BEE["y"]]] * g1                    # (A, 2) cells
+        fl_xy = o.tasks[..., [FL["x"], FL["y"]]] * g1                   # (A, K, 2)
+        live = o.task_mask & (o.tasks[..., FL["harvested"]] < 0.5)      # open tasks
+        # spatial: the bee and its open flowers form one entity set
+        xy = torch.cat([bee_xy[:, None], fl_xy], dim=1)
+        valid = torch.cat([torch.ones_like(live[:, :1]), live], dim=1)
+        s = self.spatial(xy, valid)
+        s_bee, s_fl = s[:, 0], s[:, 1:]
+        t_embed = self.temporal(o.bee[:, BEE["time"]])
+        h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
+        flowers = self.task_mlp(o.tasks) + s_fl
+        h_tasks = self.pool(flowers, o.task_mask)
+        z = self.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))
+        dist = wrapped_distance(bee_xy[:, None, 0], bee_xy[:, None, 1],
+                                fl_xy[..., 0], fl_xy[..., 1], self.grid)
+        return Encoded(z=z, h_bee=h_bee, flowers=flowers, dist=dist,
+                       in_reach=o.tasks[..., FL["in_reach"]])

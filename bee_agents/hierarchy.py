@@ -1,0 +1,108 @@
+"""The coordinator-worker hierarchy of sec. 4.2: goals, the goal masks, and the worker network.
+
+Masking is exact. The coordinator chooses among the goals whose valid set (eq. 14) is not
+empty under the observation's action mask (plus, where configured, the resource-aware mask of
+sec. 4.7); the worker chooses among `action_mask` intersected with A_valid(g). Masked entries
+are -inf before any argmax or softmax, so no masked action can be chosen whatever the values.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
+
+from .encoders import BEE, FL, MHA, Encoded, ObsTensors, attend, mlp
+
+HARVEST_ASSIGNED, GOAL_OFFLOAD, GOAL_RECHARGE, GOAL_NOTHING = 0, 1, 2, 3   # eq. 12
+GOALS = ("HARVEST_ASSIGNED", "GROOM_OFFLOAD", "GROOM_RECHARGE", "DO_NOTHING")
+N_GOALS = len(GOALS)
+NEG = float("-inf")
+
+
+def valid_sets(n_actions: int) -> torch.Tensor:
+    """(4, 3 + K) bool: A_valid(g) of eq. 14 for each goal."""
+    v = torch.zeros(N_GOALS, n_actions, dtype=torch.bool)
+    v[HARVEST_ASSIGNED, HARVEST:] = True
+    v[GOAL_OFFLOAD, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
+    v[GOAL_RECHARGE, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
+    v[GOAL_NOTHING, DO_NOTHING] = True
+    return v
+
+
+def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
+    """(A, 4) bool: goals with a non-empty valid set under the action mask; with
+    `resource_aware`, also no GROOM_OFFLOAD with an empty load and no GROOM_RECHARGE at full
+    energy (sec. 4.7's m_t). DO_NOTHING is always allowed, so a row is never empty."""
+    am = o.action_mask
+    m = (am[:, None, :] & valid_sets(am.shape[1]).to(am.device)).any(-1)
+    if resource_aware:
+        alive = o.bee[:, BEE["terminated"]] < 0.5
+        m[:, GOAL_OFFLOAD] &= (o.bee[:, BEE["load"]] > 0) & alive
+        m[:, GOAL_RECHARGE] &= (o.bee[:, BEE["energy"]] < 1) & alive
+    m[:, GOAL_NOTHING] = True
+    return m
+
+
+def worker_mask(o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
+    """(A, 3 + K) bool: action_mask intersected with A_valid(goal)."""
+    v = valid_sets(o.action_mask.shape[1]).to(goal.device)[goal]
+    return o.action_mask & v
+
+
+def masked(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    return values.masked_fill(~mask, NEG)
+
+
+def context(o: ObsTensors) -> torch.Tensor:
+    """c_t = [E_t / E_max, L_t / L_max, t / T] (sec. 4.6)."""
+    return o.bee[:, [BEE["energy"], BEE["load"], BEE["time"]]]
+
+
+class Worker(nn.Module):
+    """Per-action scores for (s_t, g_t): the three-stage attention cascade of sec. 4.6.
+
+    Bee tokens {h_bee, z, W g_emb} -> bee-self attention -> pooled v~; bee-flower cross
+    attention (query v~) -> C_t; flower-self attention -> F~_j. Harvest scores are
+    MLP_Q([v~; C_t; F~_j; g_emb]); the three fixed actions are MLP_fixed([v~; C_t; g_emb]).
+    With `shaping`, harvest scores get the distance-aware term of sec. 4.6:
+    Delta Q_j = 1[d_j <= d_harvest] + tanh(MLP_dist(d_j)) * lambda_dist, lambda_dist learnable.
+    """
+
+    def __init__(self, d: int, heads: int, shaping: bool, grid: int):
+        super().__init__()
+        self.grid = grid
+        self.goal_emb = nn.Embedding(N_GOALS, d // 2)
+        self.goal_tok = nn.Linear(d // 2, d)
+        self.bee_self = MHA(d, heads)
+        self.cross = MHA(d, heads)
+        self.flower_self = MHA(d, heads)
+        self.null = nn.Parameter(torch.zeros(d))
+        self.q_harvest = mlp(3 * d + d // 2, d, 1)
+        self.q_fixed = mlp(2 * d + d // 2, d, HARVEST)
+        self.shaping = shaping
+        if shaping:
+            self.dist_mlp = mlp(1, 16, 1)
+            self.lambda_dist = nn.Parameter(torch.tensor(1.0))
+
+    def forward(self, e: Encoded, o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
+        g = self.goal_emb(goal)                                          # (A, d/2)
+        bees = torch.stack([e.h_bee, e.z, self.goal_tok(g)], dim=1)      # (A, 3, d)
+        b_att = self.bee_self(bees, bees)
+        v = b_att.mean(1)                                                # v~_t
+        c = attend(self.cross, v[:, None], e.flowers, o.task_mask, self.null)[:, 0]   # C_t
+        f = attend(self.flower_self, e.flowers, e.flowers, o.task_mask, self.null)    # F~
+        K = f.shape[1]
+        per = torch.cat([v[:, None].expand(-1, K, -1), c[:, None].expand(-1, K, -1), f,
+                         g[:, None].expand(-1, K, -1)], dim=-1)
+        q_h = self.q_harvest(per)[..., 0]                                # (A, K)
+        if self.shaping:
+            dn = (e.dist / self.grid)[..., None]
+            q_h = q_h + e.in_reach + torch.tanh(self.dist_mlp(dn))[..., 0] * self.lambda_dist
+        q_f = self.q_fixed(torch.cat([v, c, g], dim=-1))                 # (A, 3)
+        return torch.cat([q_f, q_h], dim=-1)                             # (A, 3 + K)
+
+
+def flower_feature(o: ObsTensors, name: str) -> torch.Tensor:
+    return o.tasks[..., FL[name]]

@@ -1,0 +1,188 @@
+"""What both trainers share: episode seeds, evaluation against greedy, the learning-curve log
+(CSV + JSON + PNG), the progress bar, checkpoints and resume state.
+
+An *episode* is one scenario played for `env.horizon` steps by all `env.bees` bees (Table 5's
+"300 episodes" = 300 distinct training scenarios). The trainer plays `training.envs` of them
+at once in the batched env, so 300 episodes are 30 batched rollouts.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bee_sim.config import Config
+from bee_sim.policies import make_policy
+from bee_sim.vector_env import VectorBeeEnv
+
+from .policy import LearnedPolicy, save_checkpoint
+
+SEED_STRIDE = 1_000_003
+
+
+def episode_seeds(cfg: Config, rollout: int) -> list[int]:
+    """Scenario seeds of batched rollout `rollout`: distinct per episode, per training seed."""
+    t = cfg.training
+    first = rollout * t.envs
+    n = min(t.envs, t.episodes - first)
+    return [t.seed * SEED_STRIDE + first + i for i in range(n)]
+
+
+def n_rollouts(cfg: Config) -> int:
+    return math.ceil(cfg.training.episodes / cfg.training.envs)
+
+
+def evaluate(cfg: Config, policy, seeds) -> dict:
+    """Mean pollen, HD% and team reward of `policy` on `seeds` (one batched rollout)."""
+    env = VectorBeeEnv(cfg)
+    obs = env.reset(seeds)
+    policy.reset(0)
+    done = False
+    while not done:
+        a, c = policy.act(obs)
+        obs, _, _, done, _ = env.step(a, c)
+    sc = env.scores()
+    hard = sum(s.hard_total for s in sc)
+    return {"pollen": float(np.mean([s.pollen for s in sc])),
+            "hd": 100.0 * sum(s.hard_in_window for s in sc) / max(hard, 1),
+            "reward": float(np.mean([s.reward for s in sc]))}
+
+
+def batch_stats(env: VectorBeeEnv) -> dict:
+    sc = env.scores()
+    hard = sum(s.hard_total for s in sc)
+    return {"pollen": float(np.mean([s.pollen for s in sc])),
+            "hd": 100.0 * sum(s.hard_in_window for s in sc) / max(hard, 1),
+            "reward": float(np.mean([s.reward for s in sc]))}
+
+
+class Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True):
+        self.total, self.label, self.enabled = total, label, enabled
+        self.t0 = time.monotonic()
+
+    def update(self, done: int, note: str = "") -> None:
+        if not self.enabled:
+            return
+        frac = done / max(self.total, 1)
+        bar = "#" * int(30 * frac)
+        el = time.monotonic() - self.t0
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {done}/{self.total} {el:6.0f}s {note}   ")
+        if not sys.stderr.isatty():
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and sys.stderr.isatty():
+            sys.stderr.write("\n")
+
+
+class Run:
+    """A training run's directory: log.csv, log.json, curve.png, resume.pt, final checkpoint."""
+
+    def __init__(self, cfg: Config, algo: str, run_dir: str | Path, quiet: bool = False,
+                 command: str = ""):
+        self.cfg, self.algo, self.dir = cfg, algo, Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.rows: list[dict] = []
+        self.quiet, self.command = quiet, command
+        self._greedy = None
+        t = cfg.training
+        self.eval_seeds = list(range(t.eval_seed, t.eval_seed + t.eval_scenarios))
+
+    # ------------------------------------------------------------------ log
+    def log(self, row: dict) -> None:
+        self.rows.append(row)
+        keys: list[str] = []
+        for r in self.rows:
+            keys += [k for k in r if k not in keys]
+        with open(self.dir / "log.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            w.writerows(self.rows)
+        (self.dir / "log.json").write_text(json.dumps(
+            {"algo": self.algo, "command": self.command, "rows": self.rows}, indent=1))
+        plot_curve(self.rows, self.dir / "curve.png", self.algo)
+
+    def evaluate(self, agent, retask) -> dict:
+        if self._greedy is None:
+            self._greedy = evaluate(self.cfg, make_policy("greedy", self.cfg), self.eval_seeds)
+        was = agent.training
+        agent.eval()
+        learned = evaluate(self.cfg, LearnedPolicy(self.cfg, self.algo, agent, retask),
+                           self.eval_seeds)
+        agent.train(was)
+        return {"eval_pollen": learned["pollen"], "eval_hd": learned["hd"],
+                "greedy_pollen": self._greedy["pollen"], "greedy_hd": self._greedy["hd"]}
+
+    # ------------------------------------------------------------------ files
+    def save_policy(self, agent, retask, meta: dict, path: Path | None = None) -> Path:
+        meta = dict(meta, command=self.command, seed=self.cfg.training.seed)
+        return save_checkpoint(path or self.dir / f"{self.algo}.pt", self.algo, self.cfg,
+                               agent, retask, meta)
+
+    def save_resume(self, state: dict) -> None:
+        state = dict(state, rows=self.rows, config=self.cfg.to_dict(), algo=self.algo)
+        tmp = self.dir / "resume.pt.tmp"
+        torch.save(state, tmp)
+        tmp.replace(self.dir / "resume.pt")
+
+    def load_resume(self) -> dict | None:
+        path = self.dir / "resume.pt"
+        if not path.is_file():
+            return None
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if state.get("algo") != self.algo or state.get("config") != self.cfg.to_dict():
+            raise ValueError(f"{path}: was written by another algorithm or config; "
+                             f"use a new --out directory")
+        self.rows = list(state["rows"])
+        return state
+
+
+def plot_curve(rows: list[dict], path: Path, algo: str) -> None:
+    """A small PNG learning curve (pillow only): training pollen per rollout, evaluation
+    pollen, and the greedy reference line."""
+    from PIL import Image, ImageDraw
+    W, H, m = 640, 360, 48
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    xs = [r["episodes"] for r in rows]
+    series = {"train pollen": ([r["episodes"] for r in rows], [r["pollen"] for r in rows],
+                               (70, 130, 180)),
+              "eval pollen": ([r["episodes"] for r in rows if "eval_pollen" in r],
+                              [r["eval_pollen"] for r in rows if "eval_pollen" in r],
+                              (200, 60, 40)),
+              "greedy (eval)": ([r["episodes"] for r in rows if "greedy_pollen" in r],
+                                [r["greedy_pollen"] for r in rows if "greedy_pollen" in r],
+                                (90, 90, 90))}
+    ys = [y for _, v, _ in series.values() for y in v]
+    if not xs or not ys:
+        img.save(path)
+        return
+    x0, x1 = 0, max(max(xs), 1)
+    y0, y1 = min(0.0, min(ys)), max(ys) * 1.05 + 1e-9
+    sx = lambda x: m + (W - 2 * m) * (x - x0) / (x1 - x0)  # noqa: E731
+    sy = lambda y: H - m - (H - 2 * m) * (y - y0) / (y1 - y0)  # noqa: E731
+    d.rectangle([m, m, W - m, H - m], outline="black")
+    for frac in (0, 0.5, 1):
+        y = y0 + frac * (y1 - y0)
+        d.text((4, sy(y) - 6), f"{y:.0f}", fill="black")
+    d.text((W - m - 40, H - m + 8), f"{x1} ep", fill="black")
+    d.text((m, 12), f"{algo}: pollen per scenario vs training episodes", fill="black")
+    for i, (name, (sxs, sys_, col)) in enumerate(series.items()):
+        pts = [(sx(x), sy(y)) for x, y in zip(sxs, sys_)]
+        if len(pts) > 1:
+            d.line(pts, fill=col, width=2)
+        for p in pts:
+            d.ellipse([p[0] - 2, p[1] - 2, p[0] + 2, p[1] + 2], fill=col)
+        d.text((m + 10 + 150 * i, H - m + 24), name, fill=col)
+    img.save(path)

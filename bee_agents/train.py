@@ -1,0 +1,68 @@
+"""`bee-sim train --algo ddqn|pg|retask`: one entry point for the three trainers.
+
+A run directory (default runs/<algo>) holds log.csv / log.json (the learning curve), curve.png,
+resume.pt (everything needed to continue: weights, optimiser, replay buffer, RNG states,
+position), retask.pt (the retasking net the run uses) and <algo>.pt, the checkpoint, written
+at every evaluation and at the end. Running the same command again resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from bee_sim.config import Config
+
+
+def retask_for(cfg: Config, run_dir: Path, log):
+    """The run's retasking net: run_dir/retask.pt, trained (counterfactual labels) if absent."""
+    from bee_retask.net import build
+    from bee_retask.train import train_retask
+    path = run_dir / "retask.pt"
+    net = build(cfg)
+    if path.is_file():
+        net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["model"])
+        net.eval()
+        return net
+    t0 = time.monotonic()
+    net, report = train_retask(cfg, log=log)
+    report["wall_s"] = round(time.monotonic() - t0, 1)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.save({"model": net.state_dict(), "report": report}, path)
+    (run_dir / "retask.json").write_text(json.dumps(report, indent=1))
+    return net
+
+
+def run_training(algo: str, cfg: Config, out: str | Path | None = None, resume: bool = True,
+                 quiet: bool = False, save: str | None = None, argv=None) -> Path | None:
+    from .loop import Run
+    torch.set_num_threads(cfg.training.threads)
+    run_dir = Path(out or f"runs/{algo}")
+    command = "bee-sim " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
+    log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr))
+    retask = retask_for(cfg, run_dir, log)
+    if algo == "retask":
+        return run_dir / "retask.pt"
+    run = Run(cfg, algo, run_dir, quiet=quiet, command=command)
+    if not resume:
+        (run_dir / "resume.pt").unlink(missing_ok=True)
+    t0 = time.monotonic()
+    if algo == "ddqn":
+        from .ddqn import train
+    elif algo == "pg":
+        from .pg import train
+    else:
+        raise ValueError(f"--algo {algo}: expected ddqn, pg or retask")
+    agent = train(cfg, run, retask, resume=resume)
+    final = run.dir / f"{algo}.pt"
+    meta = {"episodes": cfg.training.episodes, "wall_s_this_call": round(time.monotonic() - t0, 1),
+            "train_wall_s": run.rows[-1]["wall_s"] if run.rows else None}
+    run.save_policy(agent, retask, meta, final)
+    if save:
+        run.save_policy(agent, retask, meta, Path(save))
+    return final

@@ -1,0 +1,69 @@
+"""Features of one (candidate bee, orphaned flower) pair, from the bee's own observation (sec. 4.8).
+
+    bee      x_bee: the bee's 6 observation features
+    flower   x_o: the orphan's 9 observation features (position, window, priority, hard flag,
+             urgency, in-reach for this bee)
+    path     [d_norm; theta_dev; s_path]: wrapped Manhattan distance / g; the angle between the
+             bee's heading (+x, it only moves forward) and the flower, / (pi/2); and
+             s_path = exp(-Delta_d / path_scale), Delta_d the forward steps until the flower is
+             in reach (`unreachable_detour` laps' worth of steps when its row never reaches it)
+    context  [|T_i|; u_bar_i; w_i; c_i]: open tasks / K; their mean urgency;
+             w_i = |T_i| + 0.5 n_urgent + 0.3 n_high (/ K); remaining pollen capacity 1 - load
+
+`eligible` marks the pairs a bee may claim: a listed orphan, the bee active, a free task slot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bee_sim.config import Config
+from bee_sim.core.reach import column_gap, steps_until_reach
+from bee_sim.core.world import BEE_FEATURES, FLOWER_FEATURES, Observation
+
+_B = {n: i for i, n in enumerate(BEE_FEATURES)}
+_F = {n: i for i, n in enumerate(FLOWER_FEATURES)}
+BEE_DIM, FLOWER_DIM, PATH_DIM, CONTEXT_DIM = len(BEE_FEATURES), len(FLOWER_FEATURES), 3, 4
+DIM = BEE_DIM + FLOWER_DIM + PATH_DIM + CONTEXT_DIM
+SLICES = {"bee": slice(0, BEE_DIM),
+          "flower": slice(BEE_DIM, BEE_DIM + FLOWER_DIM),
+          "path": slice(BEE_DIM + FLOWER_DIM, BEE_DIM + FLOWER_DIM + PATH_DIM),
+          "context": slice(BEE_DIM + FLOWER_DIM + PATH_DIM, DIM)}
+
+
+def pair_features(obs: Observation, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """-> features (B, N, O, DIM) float32, eligible (B, N, O) bool."""
+    rc = cfg.retask_net
+    g = cfg.env.grid
+    g1 = g - 1
+    bee, orph, tasks = obs.bee, obs.orphans, obs.tasks
+    B, N, O, _ = orph.shape
+    K = tasks.shape[2]
+    row = np.rint(bee[..., _B["y"]] * g1).astype(np.int64)[..., None]
+    col = np.rint(bee[..., _B["x"]] * g1).astype(np.int64)[..., None]
+    f_row = np.rint(orph[..., _F["y"]] * g1).astype(np.int64)
+    f_col = np.rint(orph[..., _F["x"]] * g1).astype(np.int64)
+    d = column_gap(col, f_col, g) + np.abs(row - f_row)
+    ahead = (f_col - col) % g
+    theta = np.arctan2(np.abs(f_row - row), ahead) / (np.pi / 2)
+    steps = steps_until_reach(row, col, f_row, f_col, g)
+    detour = np.where(steps >= 0, steps, rc.unreachable_detour * g)
+    s_path = np.exp(-detour / rc.path_scale)
+    path = np.stack([d / g, theta, s_path], axis=-1)
+
+    open_ = (obs.task_mask > 0) & (tasks[..., _F["harvested"]] < 0.5)
+    n_open = open_.sum(-1)
+    u = np.where(open_, tasks[..., _F["urgency"]], 0.0)
+    u_bar = u.sum(-1) / np.maximum(n_open, 1)
+    n_urgent = (open_ & (tasks[..., _F["urgency"]] >= rc.urgent_above)).sum(-1)
+    n_high = (open_ & (tasks[..., _F["priority"]] >= max(cfg.flowers.priorities))).sum(-1)
+    w = n_open + 0.5 * n_urgent + 0.3 * n_high
+    cap = 1.0 - bee[..., _B["load"]]
+    ctx = np.stack([n_open / K, u_bar, w / K, cap], axis=-1)
+
+    feats = np.concatenate([np.broadcast_to(bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
+                            np.broadcast_to(ctx[:, :, None], (B, N, O, CONTEXT_DIM))], axis=-1)
+    alive = bee[..., _B["terminated"]] < 0.5
+    room = obs.task_mask.sum(-1) < K
+    eligible = (obs.orphan_mask > 0) & (alive & room)[..., None]
+    return feats.astype(np.float32), eligible

@@ -1,0 +1,253 @@
+"""Solve the MILP with CBC (PuLP's bundled binary) or HiGHS, and read back a plan.
+
+`solve(cfg, scenario, variant)` returns a `Solution`: the objective, the solver's bound, the
+relative gap, the times, and the `Plan` (the action of every bee at every step). A solver
+that is not available, or a solve that finds no plan, is a `MilpError` with a one-line
+message.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pulp
+
+from ..config import Config
+from ..core.actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
+from ..core.scenario import Scenario
+from .candidates import ORACLE, PAPER, candidates
+from .model import Model, build
+
+SOLVERS = ("cbc", "highs")
+
+
+class MilpError(ValueError):
+    """A MILP that cannot be solved as asked; the message is one line."""
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    solver: str = "cbc"
+    time_limit: float | None = 60.0    # seconds; None: no limit
+    gap: float = 0.0                   # relative gap at which the solver may stop
+    threads: int | None = None         # None: the solver's default
+    priority_weight: float = 0.0       # lambda of eq. 2 (0: pollen only, the default)
+    early: bool = True                 # paper: the earliest-harvesting of the optimal plans
+
+    def check(self) -> None:
+        if self.solver not in SOLVERS:
+            raise MilpError(f"unknown solver {self.solver!r}: expected one of "
+                            f"{', '.join(SOLVERS)}")
+        if self.time_limit is not None and self.time_limit <= 0:
+            raise MilpError(f"time limit must be positive, got {self.time_limit}")
+        if not 0 <= self.gap < 1:
+            raise MilpError(f"gap must be in [0, 1), got {self.gap}")
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """What every bee does at every step: `kind` (T, N) is DO_NOTHING, GROOM_OFFLOAD,
+    GROOM_RECHARGE or HARVEST; `flower` (T, N) the flower of a harvest (-1 otherwise);
+    `adopter` maps each orphan the plan harvests to the bee that must claim it."""
+    variant: str
+    kind: np.ndarray
+    flower: np.ndarray
+    adopter: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def harvests(self) -> int:
+        return int((self.kind == HARVEST).sum())
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    variant: str
+    solver: str
+    status: str               # "optimal", "time limit" (a plan, maybe not optimal)
+    objective: float          # the solver's objective value (pollen unless priority_weight)
+    pollen: float             # the pollen part of the objective
+    bound: float              # the solver's best bound on the objective
+    gap: float                # (bound - objective) / max(|objective|, 1e-9)
+    build_s: float
+    solve_s: float            # the optimisation itself
+    tiebreak_s: float         # the paper plan's second stage (earliest optimal plan), if run
+    n_vars: int
+    n_binaries: int
+    n_constraints: int
+    plan: Plan
+
+    @property
+    def optimal(self) -> bool:
+        return self.status == "optimal"
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in (
+            "variant", "solver", "status", "objective", "pollen", "bound", "gap", "build_s",
+            "solve_s", "tiebreak_s", "n_vars", "n_binaries", "n_constraints")} | {"harvests":
+                                                                      self.plan.harvests}
+
+
+def solver_available(name: str) -> bool:
+    """Whether PuLP can run this solver here."""
+    return _make_solver(name, SolveOptions(solver=name), None).available()
+
+
+def solve(cfg: Config, scenario: Scenario, variant: str,
+          options: SolveOptions = SolveOptions()) -> Solution:
+    """Build and solve the `variant` MILP ("paper" or "oracle") of one scenario."""
+    options.check()
+    if not solver_available(options.solver):
+        raise MilpError(f"solver {options.solver} is not available here (PuLP: "
+                        f"{', '.join(pulp.listSolvers(onlyAvailable=True)) or 'none'})")
+    t0 = time.perf_counter()
+    cand = candidates(cfg, scenario, variant)
+    own = np.bincount(scenario.owner, minlength=scenario.n_bees)
+    model = build(cfg, cand, own, priority=scenario.priority,
+                  priority_weight=options.priority_weight)
+    build_s = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory(prefix="bee_milp_") as tmp:
+        log_path = os.path.join(tmp, "cbc.log")
+        solver = _make_solver(options.solver, options, log_path)
+        if isinstance(solver, pulp.LpSolver_CMD):
+            solver.tmpDir = tmp  # CBC's model and solution files go here, and go with it
+        t1 = time.perf_counter()
+        try:
+            model.problem.solve(solver)
+        except pulp.PulpSolverError as exc:
+            raise MilpError(f"{options.solver}: {str(exc).splitlines()[0]}") from exc
+        status, bound = _status_and_bound(model, options.solver, log_path)
+        objective = float(pulp.value(model.problem.objective) or 0.0)
+        pollen = float(pulp.value(model.pollen) or 0.0)
+        solve_s = time.perf_counter() - t1
+        tiebreak_s = 0.0
+        if options.early and variant == PAPER and status == "optimal" and model.x:
+            _earliest_among_optimal(model, objective, solver, options.solver, log_path)
+            tiebreak_s = time.perf_counter() - t1 - solve_s
+    if bound is None or (status == "optimal" and bound < objective):
+        bound = objective
+    gap = max(bound - objective, 0.0) / max(abs(objective), 1e-9)
+    return Solution(variant=variant, solver=options.solver, status=status,
+                    objective=objective, pollen=pollen, bound=bound, gap=gap,
+                    build_s=build_s, solve_s=solve_s, tiebreak_s=tiebreak_s,
+                    n_vars=model.problem.numVariables(),
+                    n_binaries=model.n_binaries, n_constraints=model.n_constraints,
+                    plan=extract_plan(cfg, scenario, model))
+
+
+def _earliest_among_optimal(model: Model, objective: float, solver: pulp.LpSolver,
+                            name: str, log_path: str) -> None:
+    """Second stage: among the optimal plans, the one whose harvests come earliest
+    (maximise the sum of T - t over harvests, objective held at its optimum).
+
+    The paper plan is optimal whichever optimum the solver returns, but the static
+    variant plays it with failures, and its value depends on which one: a plan that
+    harvests early loses less to a failure. This tie-break makes that value a property of
+    the scenario rather than of the solver. If the second stage finds nothing, the first
+    stage's plan stays.
+    """
+    prob = model.problem
+    kept = {v.name: v.varValue for v in prob.variables()}
+    first = prob.objective
+    T = model.cand.horizon
+    hold = prob.objective >= objective - 1e-6 * max(1.0, abs(objective))
+    prob.addConstraint(hold, "hold_optimum")
+    prob.setObjective(pulp.LpAffineExpression(
+        [(x, float(T - t) / T) for x, t in zip(model.x, model.cand.step)]))
+    try:
+        prob.solve(solver)
+        _status_and_bound(model, name, log_path)
+        ok = pulp.value(first) >= objective - 1e-6 * max(1.0, abs(objective))
+    except (MilpError, pulp.PulpSolverError):
+        ok = False
+    if not ok:
+        for v in prob.variables():
+            v.varValue = kept.get(v.name)
+    del prob.constraints["hold_optimum"]
+    prob.setObjective(first)
+
+
+def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp.LpSolver:
+    kw = dict(msg=False, timeLimit=options.time_limit, gapRel=options.gap,
+              threads=options.threads)
+    if name == "cbc":
+        with warnings.catch_warnings():  # PuLP 3.3 warns that 4.0 unbundles CBC; we pin 3.3
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return pulp.PULP_CBC_CMD(logPath=log_path, **kw)
+    if name == "highs":
+        return pulp.HiGHS(**kw)
+    raise MilpError(f"unknown solver {name!r}: expected one of {', '.join(SOLVERS)}")
+
+
+_CBC_RESULT = re.compile(r"^Result - (.*)$", re.M)
+_CBC_BOUND = re.compile(r"^(?:Lower|Upper) bound:\s+(-?[0-9.eE+-]+)", re.M)
+
+
+def _status_and_bound(model: Model, solver: str, log_path: str) -> tuple[str, float | None]:
+    """("optimal" | "time limit", best bound) from the solver; raises MilpError if the
+    solve produced no plan."""
+    prob = model.problem
+    if pulp.LpStatus[prob.status] != "Optimal" or prob.sol_status not in (
+            pulp.LpSolutionOptimal, pulp.LpSolutionIntegerFeasible):
+        raise MilpError(f"{solver}: no plan found (status {pulp.LpStatus[prob.status]}); "
+                        f"raise the time limit")
+    if solver == "highs":
+        import highspy
+        h = prob.solverModel
+        info = h.getInfo()
+        optimal = h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+        bound = float(info.mip_dual_bound) if model.n_binaries else None
+        if bound is not None and not np.isfinite(bound):
+            bound = None
+        return ("optimal" if optimal else "time limit"), bound
+    text = open(log_path).read() if os.path.exists(log_path) else ""
+    result = _CBC_RESULT.search(text)
+    optimal = prob.sol_status == pulp.LpSolutionOptimal and (
+        result is None or result.group(1).startswith("Optimal"))
+    found = _CBC_BOUND.search(text)
+    bound = None
+    if found:
+        # CBC minimises -objective for a maximisation and prints its own bound's sign
+        bound = abs(float(found.group(1)))
+    return ("optimal" if optimal else "time limit"), bound
+
+
+def extract_plan(cfg: Config, scenario: Scenario, model: Model) -> Plan:
+    """The action table of the solution. Where energy is not modelled the bee offloads at
+    the first step without a harvest after each run of harvests (the MILP assumes the load
+    is empty again there; other offloads would change nothing)."""
+    cand = model.cand
+    T, N = scenario.horizon, scenario.n_bees
+    kind = np.full((T, N), DO_NOTHING, dtype=np.int64)
+    flower = np.full((T, N), -1, dtype=np.int64)
+    chosen = np.array([(v.varValue or 0.0) > 0.5 for v in model.x], dtype=bool)
+    eb, et, ef = cand.bee[chosen], cand.step[chosen], cand.flower[chosen]
+    if np.unique(et * N + eb).size != eb.size or np.unique(ef).size != ef.size:
+        raise MilpError("the solver returned a plan that breaks one action per step or one "
+                        "harvest per flower")
+    kind[et, eb] = HARVEST
+    flower[et, eb] = ef
+    adopter = {int(f): int(b) for f, b in zip(ef, eb)
+               if cand.variant == ORACLE and scenario.owner[f] != b}
+    for i, bm in enumerate(model.bees):
+        if bm.energy:
+            for t, o in bm.offload.items():
+                if (o.varValue or 0) > 0.5:
+                    kind[t, i] = GROOM_OFFLOAD
+            for t, r in bm.recharge.items():
+                if (r.varValue or 0) > 0.5:
+                    kind[t, i] = GROOM_RECHARGE
+            continue
+        carrying = False
+        for t in range(int(cand.active[i])):
+            if kind[t, i] == HARVEST:
+                carrying = True
+            elif carrying:
+                kind[t, i] = GROOM_OFFLOAD
+                carrying = False
+    return Plan(variant=cand.variant, kind=kind, flower=flower, adopter=adopter)

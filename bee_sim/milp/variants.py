@@ -1,0 +1,83 @@
+"""The three MILP baselines of one scenario, each checked by playing its plan in the world.
+
+- `paper`: perfect information, no failures, each bee limited to its own task set (sec. 4.9);
+- `oracle`: knows the failure steps; a bee may take its own tasks and, once bee k has failed,
+  any of k's unharvested tasks: the upper bound on what a policy can harvest there;
+- `static`: the paper plan played with the failures on and no retasking.
+
+Each value is the world's score of the executed plan, so the tables report flowers, HD% and
+priorities for the baselines from the same `Score` as for the policies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..config import Config
+from ..core.scenario import Scenario
+from ..core.score import Score
+from .candidates import ORACLE, PAPER
+from .execute import execute
+from .solve import MilpError, Solution, SolveOptions, solve
+
+STATIC = "static"
+VARIANTS = (PAPER, ORACLE, STATIC)
+
+
+@dataclass(frozen=True, eq=False)
+class VariantResult:
+    variant: str
+    score: Score              # the world's score of the executed plan
+    solution: Solution        # the solve behind it (the paper solve for `static`)
+    matches: bool             # paper/oracle: the world gave exactly the MILP's pollen
+
+    @property
+    def pollen(self) -> float:
+        return self.score.pollen
+
+    def to_dict(self) -> dict:
+        s = self.solution
+        return {"variant": self.variant, "pollen": self.pollen, "matches": self.matches,
+                "status": s.status, "objective": s.objective, "bound": s.bound, "gap": s.gap,
+                "solve_s": s.solve_s, "build_s": s.build_s}
+
+
+def parse_variants(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """"paper,oracle" -> ("paper", "oracle"); raises MilpError on an unknown name."""
+    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text)]
+    names = [n for n in names if n]
+    bad = [n for n in names if n not in VARIANTS]
+    if bad or not names:
+        raise MilpError(f"unknown MILP variant {bad[0] if bad else '(none)'!r}: expected a "
+                        f"comma-separated subset of {', '.join(VARIANTS)}")
+    return tuple(dict.fromkeys(names))
+
+
+def solve_variants(cfg: Config, scenario: Scenario, variants: tuple[str, ...] = VARIANTS,
+                   options: SolveOptions = SolveOptions()) -> dict[str, VariantResult]:
+    """Solve and execute the requested variants (the paper solve is shared with `static`)."""
+    out: dict[str, VariantResult] = {}
+    paper = None
+    if PAPER in variants or STATIC in variants:
+        paper = solve(cfg, scenario, PAPER, options)
+    if PAPER in variants:
+        ex = execute(cfg, scenario, paper.plan, failures=False)
+        out[PAPER] = VariantResult(PAPER, ex.score, paper, _same(ex.score.pollen, paper.pollen))
+    if ORACLE in variants:
+        oracle = solve(cfg, scenario, ORACLE, options)
+        ex = execute(cfg, scenario, oracle.plan, failures=True)
+        out[ORACLE] = VariantResult(ORACLE, ex.score, oracle,
+                                    _same(ex.score.pollen, oracle.pollen)
+                                    and ex.adopted_as_planned and ex.off_plan == 0)
+    if STATIC in variants:
+        ex = execute(cfg, scenario, paper.plan, failures=True, retask=False)
+        out[STATIC] = VariantResult(STATIC, ex.score, paper, True)
+    return {v: out[v] for v in variants}
+
+
+def _same(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * max(1.0, abs(b))
+
+
+__all__ = ["VARIANTS", "PAPER", "ORACLE", "STATIC", "VariantResult", "parse_variants",
+           "solve_variants", "MilpError", "SolveOptions"]

@@ -1,0 +1,100 @@
+"""The spatiotemporal encoders: shapes, permutation invariance, independence of task-set size."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from bee_agents.encoders import (ObsTensors, SpatialEncoder, TaskAwareEncoder, TemporalEncoder,
+                                 obs_tensors)
+from bee_sim.config import load_config
+from bee_sim.vector_env import VectorBeeEnv
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config("tiny", ["pg.embed_dim=16", "pg.heads=4"])
+
+
+@pytest.fixture(scope="module")
+def obs(cfg):
+    env = VectorBeeEnv(cfg)
+    o = env.reset([1, 2])
+    for _ in range(5):
+        o, *_ = env.step(np.zeros((2, cfg.env.bees), np.int64))
+    return obs_tensors(o)
+
+
+def encoder(cfg):
+    torch.manual_seed(0)
+    return TaskAwareEncoder(cfg.pg.embed_dim, cfg.pg.heads, cfg.env.grid, cfg.pg).eval()
+
+
+def test_shapes(cfg, obs):
+    e = encoder(cfg)(obs)
+    A, K, d = 2 * cfg.env.bees, cfg.env.max_tasks, cfg.pg.embed_dim
+    assert e.z.shape == (A, d) and e.h_bee.shape == (A, d)
+    assert e.flowers.shape == (A, K, d) and e.dist.shape == (A, K)
+    assert torch.isfinite(e.z).all()
+
+
+def _permute(o: ObsTensors, perm) -> ObsTensors:
+    am = torch.cat([o.action_mask[:, :3], o.action_mask[:, 3:][:, perm]], dim=1)
+    return ObsTensors(o.bee, o.tasks[:, perm], o.task_mask[:, perm], am)
+
+
+def test_embedding_is_permutation_invariant(cfg, obs):
+    enc = encoder(cfg)
+    perm = torch.from_numpy(np.random.default_rng(0).permutation(cfg.env.max_tasks))
+    with torch.no_grad():
+        a, b = enc(obs), enc(_permute(obs, perm))
+    torch.testing.assert_close(a.z, b.z, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(a.flowers[:, perm], b.flowers, atol=1e-5, rtol=1e-5)
+
+
+def test_embedding_does_not_depend_on_empty_slots(cfg, obs):
+    enc = encoder(cfg)
+    pad = 7
+    A = obs.bee.shape[0]
+    wide = ObsTensors(obs.bee, torch.cat([obs.tasks, torch.zeros(A, pad, 9)], 1),
+                      torch.cat([obs.task_mask, torch.zeros(A, pad, dtype=torch.bool)], 1),
+                      torch.cat([obs.action_mask, torch.zeros(A, pad, dtype=torch.bool)], 1))
+    with torch.no_grad():
+        torch.testing.assert_close(enc(obs).z, enc(wide).z, atol=1e-5, rtol=1e-5)
+
+
+def test_empty_task_set_is_finite(cfg, obs):
+    enc = encoder(cfg)
+    empty = ObsTensors(obs.bee, obs.tasks * 0, obs.task_mask & False, obs.action_mask)
+    with torch.no_grad():
+        assert torch.isfinite(enc(empty).z).all()
+
+
+def test_spatial_encoder_parts():
+    sp = SpatialEncoder(16, grid=12, n_freqs=2, harvest_range=1)
+    pe = sp.position_encoding(torch.tensor([[3.0, 6.0]]))
+    want = [math.sin(3 / 12), math.sin(6 / 12), math.cos(3 / 12), math.cos(6 / 12)]
+    assert pe.shape == (1, 8)
+    # layout: for x then y, [sin w0, sin w1, cos w0, cos w1]
+    assert pe[0, 0].item() == pytest.approx(want[0], abs=1e-6)
+    assert pe[0, 4].item() == pytest.approx(want[1], abs=1e-6)
+    xy = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [0.0, 3.0]]])
+    stats = sp.distance_stats(xy, torch.ones(1, 3, dtype=torch.bool))[0, 0]
+    # from entity 0: distances 1 and 3 cells -> min 1/12, mean 2/12, max 3/12, std 1/12, 1/2 near
+    torch.testing.assert_close(stats, torch.tensor([1, 2, 3, 1, 6]) / torch.tensor(
+        [12, 12, 12, 12, 12.0]), atol=1e-6, rtol=0)
+    # columns wrap: column 11 is next to column 0 on a 12-wide grid
+    xy = torch.tensor([[[0.0, 0.0], [11.0, 0.0]]])
+    assert sp.distance_stats(xy, torch.ones(1, 2, dtype=torch.bool))[0, 0, 0] == pytest.approx(1 / 12)
+
+
+def test_temporal_frequencies_are_log_spaced():
+    te = TemporalEncoder(16, time_scale=1000.0)
+    nu = te.nu.numpy()
+    assert nu[0] == pytest.approx(1.0)
+    assert nu[1] / nu[0] == pytest.approx(nu[2] / nu[1], rel=1e-5)
+    assert nu[-1] == pytest.approx(math.exp(-7 * math.log(1000) / 8), rel=1e-5)
+    assert te(torch.tensor([0.0, 0.5])).shape == (2, 16)

@@ -1,0 +1,175 @@
+"""The hierarchical learners: exact masking, the Double-DQN target, learning on a toy world,
+checkpoints (save -> load gives identical actions; bad files are one-line errors)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from bee_agents import ddqn, pg
+from bee_agents.encoders import obs_tensors
+from bee_agents.hierarchy import (GOAL_NOTHING, HARVEST_ASSIGNED, goal_mask, valid_sets,
+                                  worker_mask)
+from bee_agents.loop import evaluate
+from bee_agents.policy import CheckpointError, LearnedPolicy, load_checkpoint, save_checkpoint
+from bee_retask.net import build as build_retask
+from bee_sim.config import load_config
+from bee_sim.policies import make_policy
+from bee_sim.vector_env import VectorBeeEnv
+
+SMALL = ["ddqn.embed_dim=16", "ddqn.heads=2", "pg.embed_dim=16", "pg.heads=2",
+         "retask_net.embed_dim=8", "retask_net.heads=2"]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config("tiny", SMALL)
+
+
+def _wild(agent, seed):
+    """Large random weights: whatever the values, the masks must hold."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in agent.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 3)
+    return agent
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "pg"])
+def test_masks_are_never_violated(cfg, algo):
+    agent = _wild(ddqn.DDQNAgent(cfg) if algo == "ddqn" else pg.PGAgent(cfg), 1)
+    env = VectorBeeEnv(cfg)
+    obs = env.reset([3, 4, 5])
+    rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    done = False
+    while not done:
+        o = obs_tensors(obs)
+        with torch.no_grad():
+            if algo == "ddqn":
+                goals, actions = ddqn.act_epsilon(agent, o, 0.3, rng)
+            else:
+                e, gl, _ = agent.heads(o)
+                goals = pg.sample_masked(gl, gen)
+                actions = pg.sample_masked(agent.worker_logits(e, o, goals), gen)
+            g2, a2 = agent.greedy(o)
+        for g, a in ((goals, actions), (g2, a2)):
+            gm = goal_mask(o, agent.resource_mask)
+            assert gm[torch.arange(len(g)), g].all()
+            assert worker_mask(o, g)[torch.arange(len(a)), a].all()
+            assert o.action_mask[torch.arange(len(a)), a].all()
+        obs, _, _, done, info = env.step(actions.numpy().reshape(3, -1))
+        assert not info["invalid"].any()
+
+
+def test_harvest_goal_is_masked_when_nothing_is_in_reach(cfg):
+    env = VectorBeeEnv(cfg)
+    o = obs_tensors(env.reset([0]))
+    o.action_mask[:, 3:] = False
+    gm = goal_mask(o, resource_aware=False)
+    assert not gm[:, HARVEST_ASSIGNED].any() and gm[:, GOAL_NOTHING].all()
+    v = valid_sets(o.action_mask.shape[1])
+    assert v[HARVEST_ASSIGNED, :3].sum() == 0 and v[GOAL_NOTHING].sum() == 1
+
+
+def test_double_dqn_target_uses_online_argmax_and_target_value():
+    q_online = torch.tensor([[1.0, 5.0, 2.0], [3.0, 0.0, 9.0]])
+    q_target = torch.tensor([[7.0, -1.0, 4.0], [2.0, 8.0, 6.0]])
+    mask = torch.tensor([[True, True, True], [True, True, False]])
+    r, d = torch.tensor([1.0, 2.0]), torch.tensor([0.0, 1.0])
+    y, best = ddqn.double_q_target(q_online, q_target, mask, r, d, 0.5)
+    assert best.tolist() == [1, 0]            # online argmax (masked), not the target's (0, 1)
+    assert y.tolist() == [1.0 + 0.5 * -1.0, 2.0]  # target's value there; done stops bootstrap
+
+
+def test_td_targets_wire_online_and_target_networks(cfg):
+    torch.manual_seed(0)
+    online, target = ddqn.DDQNAgent(cfg), ddqn.DDQNAgent(cfg)
+    o = obs_tensors(VectorBeeEnv(cfg).reset([2]))
+    r, d = torch.ones(o.bee.shape[0]), torch.zeros(o.bee.shape[0])
+    y_goal, y_work = ddqn.td_targets(online, target, o, r, d, 0.9)
+    with torch.no_grad():
+        e_on, e_tg = online.encoder(o), target.encoder(o)
+        gm = goal_mask(o, online.resource_mask)
+        g = online.goal_q(e_on, o).masked_fill(~gm, -1e9).argmax(-1)
+        want = r + 0.9 * target.goal_q(e_tg, o).gather(1, g[:, None])[:, 0]
+        wm = worker_mask(o, g)
+        a = online.worker(e_on, o, g).masked_fill(~wm, -1e9).argmax(-1)
+        want_w = r + 0.9 * target.worker(e_tg, o, g).gather(1, a[:, None])[:, 0]
+    torch.testing.assert_close(y_goal, want)
+    torch.testing.assert_close(y_work, want_w)
+
+
+def test_tiny_pg_training_beats_random(tmp_path):
+    """A clearly learnable toy: no failures, few flowers, short horizon. A few seconds of
+    REINFORCE must beat the uniform random policy on held-out scenarios."""
+    from bee_agents.train import run_training
+    cfg = load_config("tiny", SMALL + [
+        "failures.fraction=0", "env.horizon=24", "training.episodes=48", "training.envs=8",
+        "training.eval_every=48", "training.eval_scenarios=4", "retask_net.label_scenarios=1",
+        "retask_net.epochs=1", "pg.lr=0.01", "training.save_dtype=float32"])
+    path = run_training("pg", cfg, out=tmp_path / "run", quiet=True)
+    _, _, agent, retask, _ = load_checkpoint(path, "pg")
+    seeds = list(range(9000, 9008))
+    learned = evaluate(cfg, LearnedPolicy(cfg, "pg", agent, retask), seeds)
+    rand = evaluate(cfg, make_policy("random", cfg, seed=0), seeds)
+    assert learned["reward"] > rand["reward"]
+    assert learned["pollen"] > rand["pollen"]
+    assert (tmp_path / "run" / "log.csv").is_file() and (tmp_path / "run" / "curve.png").is_file()
+
+
+@pytest.mark.parametrize("algo,dtype", [("ddqn", "float32"), ("pg", "float16")])
+def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
+    cfg = cfg.replace(**{"training.save_dtype": dtype})
+    torch.manual_seed(3)
+    agent = (ddqn.DDQNAgent if algo == "ddqn" else pg.PGAgent)(cfg).eval()
+    retask = build_retask(cfg).eval()
+    path = save_checkpoint(tmp_path / f"{algo}.pt", algo, cfg, agent, retask, {"episodes": 0})
+    env = VectorBeeEnv(cfg)
+    obs = env.reset([11, 12])
+    p1 = make_policy(algo, cfg, seed=0, checkpoint=str(path))
+    p2 = make_policy(algo, cfg, seed=5, checkpoint=str(path))
+    live = LearnedPolicy(cfg, algo, agent, retask)
+    for _ in range(cfg.env.horizon):
+        a1, c1 = p1.act(obs)
+        a2, c2 = p2.act(obs)
+        assert np.array_equal(a1, a2) and (c1 is None) == (c2 is None)
+        if c1 is not None:
+            assert np.array_equal(c1, c2)
+        if dtype == "float32":
+            assert np.array_equal(live.act(obs)[0], a1)
+        # a single bee's slice gives that bee's action (the ROS 2 agent process)
+        one = type(obs)(**{k: (v[:1, 2:3] if k != "orphan_ids" else v[:1])
+                           for k, v in vars(obs).items()})
+        assert p1.act(one)[0][0, 0] == a1[0, 2]
+        obs, *_ = env.step(a1, c1)
+
+
+def test_bad_checkpoints_are_one_line_errors(cfg, tmp_path):
+    with pytest.raises(CheckpointError, match="not found"):
+        make_policy("pg", cfg, checkpoint=str(tmp_path / "none.pt"))
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError) as err:
+        make_policy("ddqn", cfg, checkpoint=str(junk))
+    assert "\n" not in str(err.value)
+    agent, retask = pg.PGAgent(cfg), build_retask(cfg)
+    path = save_checkpoint(tmp_path / "pg.pt", "pg", cfg, agent, retask, {})
+    with pytest.raises(CheckpointError, match="holds a pg policy"):
+        make_policy("ddqn", cfg, checkpoint=str(path))
+    other = cfg.replace(**{"env.max_tasks": cfg.env.max_tasks + 1})
+    with pytest.raises(CheckpointError, match="max_tasks"):
+        make_policy("pg", other, checkpoint=str(path))
+    with pytest.raises(ValueError, match="learned"):
+        make_policy("greedy", cfg, checkpoint=str(path))
+
+
+def test_greedy_and_random_do_not_import_torch():
+    code = ("import sys; from bee_sim.config import load_config; "
+            "from bee_sim.policies import make_policy; c = load_config('tiny'); "
+            "make_policy('greedy', c); make_policy('random', c); print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
