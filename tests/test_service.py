@@ -125,15 +125,17 @@ def test_spoofed_stale_and_malformed_actions_are_rejected_and_never_applied(tmp_
     env = ros_env()
     attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, "12"], env=env)
     try:
+        # lockstep (no late actions, so the score must match), long enough to be attacked
         result, stderr = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--horizon",
-                                   "200", "--rate", "40", "--no-record", env=env)
+                                   "1500", "--no-record", env=env)
     finally:
         attacker.wait(timeout=30)
     assert result["rejected_messages"] >= 4
     for kind in ("a spoofed action", "a stale action", "a malformed action",
                  "a harvest of a flower not its own"):
         assert stderr.count(f"rejected {kind} on bee 2") == 1, f"{kind!r} should be logged once"
-    expected = in_process("tiny", 3, "env.horizon=200")
+    expected = in_process("tiny", 3, "env.horizon=1500")
+    assert result["late_actions"] == 0
     assert result["score"] == expected.score.to_dict()  # nothing the attacker sent was applied
 
 
@@ -180,7 +182,8 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
     import os
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     summary = tmp_path / "s.json"
-    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "3", "--rate", "20",
+    # lockstep, and a horizon long enough that the first failure comes after the kill
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "3", "--horizon", "3000",
                                       "--claim-timeout", "0.5", "--no-record", "--quiet",
                                       "--summary-json", str(summary)),
                             env=env, stderr=subprocess.PIPE, text=True)
@@ -191,8 +194,8 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
         wait_for_line(proc, "settles claims itself", 30)
         assert proc.wait(timeout=60) == 0
         result = json.loads(summary.read_text())
-        expected = in_process("tiny", 3)
-        assert expected.score.orphans_adopted > 0
+        expected = in_process("tiny", 3, "env.horizon=3000")
+        assert expected.score.orphans_adopted > 0 and result["late_actions"] == 0
         assert result["score"] == expected.score.to_dict()  # the same rule, the same claims
     finally:
         stop(proc)
