@@ -1,0 +1,12 @@
+"""The evaluation study of the paper's section 5: `bee-sim evaluate` (and `bee-sim milp`).
+
+    spec     the experiment file (config/experiment.yaml): schema and loader
+    cells    one model at one horizon over every scenario and run; cache keys
+    runner   cells in parallel worker processes, cached, with progress
+    stats    mean ± std and Wilcoxon rank-sum p-values
+    tables   the paper's Tables 6, 7 and 8 as Markdown and CSV
+    figure   Figure 3 (pollen vs T) and the same plot for other metrics
+    paper    the paper's published numbers, to print ours beside them
+    report   the results folder
+    cli      `register(subparsers)`: the evaluate and milp subcommands
+"""
