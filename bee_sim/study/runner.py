@@ -104,7 +104,6 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
     elif todo:
         ctx = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx)
-        restore = _importable_main()
         try:
             futures = {pool.submit(_timed, exp, c): c for c in todo}
             pending = set(futures)
@@ -116,32 +115,11 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
-        finally:
-            restore()
         pool.shutdown()
     records = [r for c in cells for r in done[c]]
     return StudyRun(records=records, skipped=skipped, cells_run=len(todo),
                     cells_cached=len(cells) - len(todo), wall_s=time.perf_counter() - t0,
                     workers=n_workers, cell_seconds=seconds)
-
-
-def _importable_main() -> Callable[[], None]:
-    """Let spawned workers start when the program is a plain script (e.g. bin/bee-sim).
-
-    A spawned worker re-runs the parent's __main__ unless it names a module; a script with
-    no `if __name__ == "__main__"` guard would start the study again in every worker. While
-    the pool starts, __main__ names this module instead (importing it has no side effects).
-    Returns the function that undoes it.
-    """
-    import importlib.util
-    main = sys.modules.get("__main__")
-    if main is None or getattr(main, "__spec__", None) is not None:
-        return lambda: None
-    main.__spec__ = importlib.util.find_spec(__name__)
-
-    def restore() -> None:
-        main.__spec__ = None
-    return restore
 
 
 def _timed(exp: Experiment, cell: Cell) -> tuple[list[dict], float]:
