@@ -22,8 +22,9 @@ from torch import nn
 from bee_sim.config import Config
 from bee_sim.vector_env import VectorBeeEnv
 
-from .encoders import ObsTensors, TaskAwareEncoder, mlp, obs_tensors
-from .hierarchy import N_GOALS, Worker, context, goal_mask, masked, worker_mask
+from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
+from .hierarchy import (N_GOALS, Worker, context, goal_mask, greedy_actions, masked,
+                        worker_mask)
 
 
 # ---------------------------------------------------------------------------- 1. network
@@ -46,12 +47,15 @@ class DDQNAgent(nn.Module):
     def goal_q(self, e, o: ObsTensors) -> torch.Tensor:
         return self.goal_head(self.fusion(torch.cat([e.z, self.ctx(context(o))], dim=-1)))
 
+    def greedy_goals(self, o: ObsTensors) -> tuple[Encoded, torch.Tensor]:
+        """The coordinator's masked argmax -> (encoded, goals (A,))."""
+        e = self.encoder(o)
+        return e, masked(self.goal_q(e, o), goal_mask(o, self.resource_mask)).argmax(-1)
+
     def greedy(self, o: ObsTensors) -> tuple[torch.Tensor, torch.Tensor]:
         """Masked argmax at both levels -> (goals (A,), actions (A,))."""
-        e = self.encoder(o)
-        goals = masked(self.goal_q(e, o), goal_mask(o, self.resource_mask)).argmax(-1)
-        q = self.worker(e, o, goals)
-        return goals, masked(q, worker_mask(o, goals)).argmax(-1)
+        e, goals = self.greedy_goals(o)
+        return goals, greedy_actions(self.worker, e, o, goals)
 
 
 # ---------------------------------------------------------------------------- 2. acting
@@ -188,7 +192,8 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
     """Train on cfg.training.episodes scenarios; `retask` (frozen) supplies the claims."""
     from bee_retask.net import claim_scores
 
-    from .loop import Progress, batch_stats, episode_seeds, n_rollouts
+    from .loop import (Progress, batch_stats, episode_seeds, n_rollouts, rollout_config,
+                       total_steps as count_steps)
 
     c, t = cfg.ddqn, cfg.training
     torch.manual_seed(t.seed)
@@ -210,13 +215,13 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
                                            state["elapsed"])
     retask.eval()
     R = n_rollouts(cfg)
-    total_steps = R * cfg.env.horizon
-    env = VectorBeeEnv(cfg)
+    total_steps = count_steps(cfg)
     bar = Progress(R, "ddqn", enabled=not run.quiet)
     bar.update(start)
     for rollout in range(start, R):
         t0 = time.monotonic()
         seeds = episode_seeds(cfg, rollout)
+        env = VectorBeeEnv(rollout_config(cfg, rollout))
         obs = env.reset(seeds)
         o = obs_tensors(obs)
         done, losses, agent_steps = False, [], 0
@@ -246,8 +251,7 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
                "wall_s": round(elapsed, 1)}
         last = rollout == R - 1
         if episodes // t.eval_every != (episodes - len(seeds)) // t.eval_every or last:
-            row.update(run.evaluate(agent, retask))
-            run.save_policy(agent, retask, {"episodes": episodes, "updates": n_updates})
+            run.checkpoint(agent, retask, row, {"episodes": episodes, "updates": n_updates})
         run.log(row)
         run.save_resume({"agent": agent.state_dict(), "target": target.state_dict(),
                          "opt": opt.state_dict(), "replay": replay.state(),

@@ -18,6 +18,7 @@ own ROS 2 process computes exactly what the batched trainer computes for it.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,15 @@ BEE = {n: i for i, n in enumerate(BEE_FEATURES)}
 FL = {n: i for i, n in enumerate(FLOWER_FEATURES)}
 BEE_IN = ("x", "y", "load", "terminated", "energy")          # x_bee in R^5 (Table 3)
 BEE_IDX = [BEE[n] for n in BEE_IN]
+
+
+def _columns(idx: list[int]) -> list[int] | slice:
+    """Feature indices as a slice where they are consecutive: a view, not a gather."""
+    run = list(range(idx[0], idx[0] + len(idx)))
+    return slice(idx[0], idx[0] + len(idx)) if idx == run else idx
+
+
+BEE_XY, FL_XY = _columns([BEE["x"], BEE["y"]]), _columns([FL["x"], FL["y"]])
 
 
 @dataclass
@@ -53,6 +63,26 @@ def obs_tensors(obs: Observation) -> ObsTensors:
                                                     dtype=np.float32)),
         task_mask=torch.from_numpy(obs.task_mask.reshape(A, -1) > 0),
         action_mask=torch.from_numpy(obs.action_mask.reshape(A, -1) > 0))
+
+
+def constant(build):
+    """Memoise `build(*hashable args) -> tensor`: one tensor per argument tuple, built outside
+    inference mode (so training may use it too). Callers must never write to it. Sizes may
+    come as 0-dim tensors (torch.jit.trace records them so); they count as their int."""
+    @functools.cache
+    def cached(*args):
+        with torch.inference_mode(False), torch.no_grad():
+            return build(*args)
+
+    def get(*args):
+        return cached(*(int(a) if isinstance(a, torch.Tensor) else a for a in args))
+    return get
+
+
+@constant
+def off_diagonal(n: int, device: torch.device) -> torch.Tensor:
+    """(n, n) bool, False on the diagonal: each entity's "other entities"."""
+    return ~torch.eye(n, dtype=torch.bool, device=device)
 
 
 def mlp(n_in: int, n_hidden: int, n_out: int) -> nn.Sequential:
@@ -82,13 +112,20 @@ class SpatialEncoder(nn.Module):
         arg = xy_cells[..., :, None] * self.omega / self.grid          # (..., 2, F)
         return torch.cat([arg.sin(), arg.cos()], dim=-1).flatten(-2)   # (..., 4F)
 
-    def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def pairwise_distance(self, xy: torch.Tensor) -> torch.Tensor:
+        """(..., n, n) wrapped distances in cells between the n entities."""
+        return wrapped_distance(xy[..., :, None, 0], xy[..., :, None, 1],
+                                xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
+
+    def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor,
+                       d: torch.Tensor | None = None) -> torch.Tensor:
         """Five statistics of each entity's distances to the other valid entities:
-        min, mean, max, std (normalised by g) and the fraction within harvest range."""
-        d = wrapped_distance(xy[..., :, None, 0], xy[..., :, None, 1],
-                             xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
+        min, mean, max, std (normalised by g) and the fraction within harvest range.
+        `d` is pairwise_distance(xy) where the caller has it already."""
+        if d is None:
+            d = self.pairwise_distance(xy)
         n = xy.shape[-2]
-        other = valid[..., None, :] & ~torch.eye(n, dtype=torch.bool, device=xy.device)
+        other = valid[..., None, :] & off_diagonal(n, xy.device)
         cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
         has = other.any(-1)
         dn = d / self.grid
@@ -101,9 +138,10 @@ class SpatialEncoder(nn.Module):
         stats = torch.stack([dmin, mean, dmax, var.sqrt(), near], dim=-1)
         return torch.where(has[..., None], stats, torch.zeros_like(stats))
 
-    def forward(self, xy_cells: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def forward(self, xy_cells: torch.Tensor, valid: torch.Tensor,
+                d: torch.Tensor | None = None) -> torch.Tensor:
         h_pos = self.pos(self.position_encoding(xy_cells))
-        h_dist = self.dist(self.distance_stats(xy_cells, valid))
+        h_dist = self.dist(self.distance_stats(xy_cells, valid, d))
         alpha = torch.sigmoid(self.gate(torch.cat([h_pos, h_dist], dim=-1)))
         return alpha * h_pos + (1 - alpha) * h_dist
 
@@ -171,13 +209,19 @@ class AttentionPool(nn.Module):
         return attend(self.attn, q, items, mask, self.null)[:, 0]
 
 
-def attend(attn: MHA, q: torch.Tensor, items: torch.Tensor,
-           mask: torch.Tensor, null: torch.Tensor) -> torch.Tensor:
-    """attn(q, items) over the valid items and the null entry."""
+def null_keys(items: torch.Tensor, mask: torch.Tensor,
+              null: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The keys of `attend`: (null entry + items (A, 1 + L, d), pad (A, 1 + L))."""
     A = items.shape[0]
     kv = torch.cat([null.expand(A, 1, -1), items], dim=1)
     pad = torch.cat([torch.zeros(A, 1, dtype=torch.bool, device=mask.device), ~mask], dim=1)
-    return attn(q, kv, pad)
+    return kv, pad
+
+
+def attend(attn: MHA, q: torch.Tensor, items: torch.Tensor,
+           mask: torch.Tensor, null: torch.Tensor) -> torch.Tensor:
+    """attn(q, items) over the valid items and the null entry."""
+    return attn(q, *null_keys(items, mask, null))
 
 
 @dataclass
@@ -204,20 +248,20 @@ class TaskAwareEncoder(nn.Module):
 
     def forward(self, o: ObsTensors) -> Encoded:
         g1 = self.grid - 1
-        bee_xy = o.bee[:, [BEE["x"], BEE["y"]]] * g1                    # (A, 2) cells
-        fl_xy = o.tasks[..., [FL["x"], FL["y"]]] * g1                   # (A, K, 2)
+        bee_xy = o.bee[:, BEE_XY] * g1                                  # (A, 2) cells
+        fl_xy = o.tasks[..., FL_XY] * g1                                # (A, K, 2)
         live = o.task_mask & (o.tasks[..., FL["harvested"]] < 0.5)      # open tasks
         # spatial: the bee and its open flowers form one entity set
         xy = torch.cat([bee_xy[:, None], fl_xy], dim=1)
         valid = torch.cat([torch.ones_like(live[:, :1]), live], dim=1)
-        s = self.spatial(xy, valid)
+        d = self.spatial.pairwise_distance(xy)                          # (A, 1 + K, 1 + K)
+        s = self.spatial(xy, valid, d)
         s_bee, s_fl = s[:, 0], s[:, 1:]
         t_embed = self.temporal(o.bee[:, BEE["time"]])
         h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
         flowers = self.task_mlp(o.tasks) + s_fl
         h_tasks = self.pool(flowers, o.task_mask)
         z = self.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))
-        dist = wrapped_distance(bee_xy[:, None, 0], bee_xy[:, None, 1],
-                                fl_xy[..., 0], fl_xy[..., 1], self.grid)
+        dist = d[:, 0, 1:]                  # the bee's row: the same elementwise sums, once
         return Encoded(z=z, h_bee=h_bee, flowers=flowers, dist=dist,
                        in_reach=o.tasks[..., FL["in_reach"]])

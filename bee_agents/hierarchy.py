@@ -13,7 +13,7 @@ from torch import nn
 
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
 
-from .encoders import BEE, FL, MHA, Encoded, ObsTensors, attend, mlp
+from .encoders import BEE, FL, MHA, Encoded, ObsTensors, constant, mlp, null_keys
 
 HARVEST_ASSIGNED, GOAL_OFFLOAD, GOAL_RECHARGE, GOAL_NOTHING = 0, 1, 2, 3   # eq. 12
 GOALS = ("HARVEST_ASSIGNED", "GROOM_OFFLOAD", "GROOM_RECHARGE", "DO_NOTHING")
@@ -31,12 +31,29 @@ def valid_sets(n_actions: int) -> torch.Tensor:
     return v
 
 
+@constant
+def _valid_sets(n_actions: int, device: torch.device) -> torch.Tensor:
+    return valid_sets(n_actions).to(device)
+
+
+# per goal: whether A_valid(g) holds a harvest action / one of the three fixed actions
+USES_HARVEST = tuple(valid_sets(HARVEST + 1)[:, HARVEST:].any(1).tolist())
+USES_FIXED = tuple(valid_sets(HARVEST + 1)[:, :HARVEST].any(1).tolist())
+
+
+def worker_blocks(goal: torch.Tensor) -> tuple[bool, bool]:
+    """(harvest, fixed): whether some row's A_valid(goal) holds a harvest action / a fixed
+    one, i.e. which blocks of the worker's scores an argmax inside worker_mask can pick."""
+    present = set(goal.tolist())
+    return any(USES_HARVEST[g] for g in present), any(USES_FIXED[g] for g in present)
+
+
 def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
     """(A, 4) bool: goals with a non-empty valid set under the action mask; with
     `resource_aware`, also no GROOM_OFFLOAD with an empty load and no GROOM_RECHARGE at full
     energy (sec. 4.7's m_t). DO_NOTHING is always allowed, so a row is never empty."""
     am = o.action_mask
-    m = (am[:, None, :] & valid_sets(am.shape[1]).to(am.device)).any(-1)
+    m = (am[:, None, :] & _valid_sets(am.shape[1], am.device)).any(-1)
     if resource_aware:
         alive = o.bee[:, BEE["terminated"]] < 0.5
         m[:, GOAL_OFFLOAD] &= (o.bee[:, BEE["load"]] > 0) & alive
@@ -47,12 +64,20 @@ def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
 
 def worker_mask(o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
     """(A, 3 + K) bool: action_mask intersected with A_valid(goal)."""
-    v = valid_sets(o.action_mask.shape[1]).to(goal.device)[goal]
+    v = _valid_sets(o.action_mask.shape[1], goal.device)[goal]
     return o.action_mask & v
 
 
 def masked(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return values.masked_fill(~mask, NEG)
+
+
+def greedy_actions(worker: Worker, e: Encoded, o: ObsTensors, goal: torch.Tensor,
+                   blocks: tuple[bool, bool] | None = None) -> torch.Tensor:
+    """(A,) the worker's argmax inside worker_mask(o, goal), computing only the score blocks
+    it can pick (`blocks`, worker_blocks(goal) unless given)."""
+    q = worker(e, o, goal, worker_blocks(goal) if blocks is None else blocks)
+    return masked(q, worker_mask(o, goal)).argmax(-1)
 
 
 def context(o: ObsTensors) -> torch.Tensor:
@@ -86,21 +111,35 @@ class Worker(nn.Module):
             self.dist_mlp = mlp(1, 16, 1)
             self.lambda_dist = nn.Parameter(torch.tensor(1.0))
 
-    def forward(self, e: Encoded, o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
+    def forward(self, e: Encoded, o: ObsTensors, goal: torch.Tensor,
+                blocks: tuple[bool, bool] | None = None) -> torch.Tensor:
+        """-> (A, 3 + K) scores. `blocks` (harvest, fixed), for acting only (an argmax inside
+        worker_mask, no backward): a block not asked for is left -inf instead of computed
+        (worker_blocks says which an argmax can pick). Every score that is computed is the
+        same number either way."""
+        A, K = e.flowers.shape[:2]
         g = self.goal_emb(goal)                                          # (A, d/2)
         bees = torch.stack([e.h_bee, e.z, self.goal_tok(g)], dim=1)      # (A, 3, d)
         b_att = self.bee_self(bees, bees)
         v = b_att.mean(1)                                                # v~_t
-        c = attend(self.cross, v[:, None], e.flowers, o.task_mask, self.null)[:, 0]   # C_t
-        f = attend(self.flower_self, e.flowers, e.flowers, o.task_mask, self.null)    # F~
-        K = f.shape[1]
-        per = torch.cat([v[:, None].expand(-1, K, -1), c[:, None].expand(-1, K, -1), f,
-                         g[:, None].expand(-1, K, -1)], dim=-1)
-        q_h = self.q_harvest(per)[..., 0]                                # (A, K)
-        if self.shaping:
-            dn = (e.dist / self.grid)[..., None]
-            q_h = q_h + e.in_reach + torch.tanh(self.dist_mlp(dn))[..., 0] * self.lambda_dist
-        q_f = self.q_fixed(torch.cat([v, c, g], dim=-1))                 # (A, 3)
+        acting = blocks is not None
+        harvest, fixed = blocks if acting else (True, True)
+        keys = null_keys(e.flowers, o.task_mask, self.null)
+        c = self.cross(v[:, None], *keys)[:, 0]                          # C_t
+        if not harvest:
+            q_h = v.new_full((A, K), NEG)
+        else:
+            if not acting:   # its own key set: the backward graph (its float sums) as before
+                keys = null_keys(e.flowers, o.task_mask, self.null)
+            f = self.flower_self(e.flowers, *keys)                       # F~
+            per = torch.cat([v[:, None].expand(-1, K, -1), c[:, None].expand(-1, K, -1), f,
+                             g[:, None].expand(-1, K, -1)], dim=-1)
+            q_h = self.q_harvest(per)[..., 0]                            # (A, K)
+            if self.shaping:
+                dn = (e.dist / self.grid)[..., None]
+                q_h = q_h + e.in_reach + torch.tanh(self.dist_mlp(dn))[..., 0] * self.lambda_dist
+        q_f = (self.q_fixed(torch.cat([v, c, g], dim=-1)) if fixed      # (A, 3)
+               else v.new_full((A, HARVEST), NEG))
         return torch.cat([q_f, q_h], dim=-1)                             # (A, 3 + K)
 
 

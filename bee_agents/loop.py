@@ -1,9 +1,10 @@
 """What both trainers share: episode seeds, evaluation against greedy, the learning-curve log
 (CSV + JSON + PNG), the progress bar, checkpoints and resume state.
 
-An *episode* is one scenario played for `env.horizon` steps by all `env.bees` bees (Table 5's
+An *episode* is one scenario played to its horizon by all `env.bees` bees (Table 5's
 "300 episodes" = 300 distinct training scenarios). The trainer plays `training.envs` of them
-at once in the batched env, so 300 episodes are 30 batched rollouts.
+at once in the batched env, so 300 episodes are 30 batched rollouts; rollout r has the
+horizon `training.horizons[r % len]`.
 """
 
 from __future__ import annotations
@@ -37,6 +38,18 @@ def episode_seeds(cfg: Config, rollout: int) -> list[int]:
 
 def n_rollouts(cfg: Config) -> int:
     return math.ceil(cfg.training.episodes / cfg.training.envs)
+
+
+def rollout_config(cfg: Config, rollout: int) -> Config:
+    """The config of batched rollout `rollout`: its horizon is the next of
+    `training.horizons`, so one network learns to act at short and long T."""
+    hs = cfg.training.horizons
+    return cfg.replace(**{"env.horizon": int(hs[rollout % len(hs)])})
+
+
+def total_steps(cfg: Config) -> int:
+    """Batched env steps over the whole training (the length of the epsilon schedule)."""
+    return sum(rollout_config(cfg, r).env.horizon for r in range(n_rollouts(cfg)))
 
 
 def evaluate(cfg: Config, policy, seeds) -> dict:
@@ -87,7 +100,7 @@ class Progress:
 
 
 class Run:
-    """A training run's directory: log.csv, log.json, curve.png, resume.pt, final checkpoint."""
+    """A training run's directory: log.csv, log.json, curve.png, resume.pt, last.pt, <algo>.pt."""
 
     def __init__(self, cfg: Config, algo: str, run_dir: str | Path, quiet: bool = False,
                  command: str = ""):
@@ -123,6 +136,18 @@ class Run:
         agent.train(was)
         return {"eval_pollen": learned["pollen"], "eval_hd": learned["hd"],
                 "greedy_pollen": self._greedy["pollen"], "greedy_hd": self._greedy["hd"]}
+
+    def checkpoint(self, agent, retask, row: dict, meta: dict) -> None:
+        """Evaluate against greedy into `row`, write last.pt, and write <algo>.pt when this
+        is the policy to keep: the best validation pollen so far (`training.keep: best`; Q
+        and policy-gradient learners swing between evaluations) or simply the latest."""
+        row.update(self.evaluate(agent, retask))
+        meta = dict(meta, eval_pollen=row["eval_pollen"], train_wall_s=row.get("wall_s"))
+        self.save_policy(agent, retask, meta, self.dir / "last.pt")
+        best = max((r["eval_pollen"] for r in self.rows if r.get("kept")), default=-math.inf)
+        row["kept"] = self.cfg.training.keep == "last" or row["eval_pollen"] > best
+        if row["kept"]:
+            self.save_policy(agent, retask, meta)
 
     # ------------------------------------------------------------------ files
     def save_policy(self, agent, retask, meta: dict, path: Path | None = None) -> Path:

@@ -24,8 +24,8 @@ from torch import nn
 from bee_sim.config import Config
 from bee_sim.vector_env import VectorBeeEnv
 
-from .encoders import ObsTensors, TaskAwareEncoder, mlp, obs_tensors
-from .hierarchy import N_GOALS, Worker, goal_mask, masked, worker_mask
+from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
+from .hierarchy import N_GOALS, Worker, goal_mask, greedy_actions, masked, worker_mask
 
 
 # ---------------------------------------------------------------------------- 1. network
@@ -41,19 +41,24 @@ class PGAgent(nn.Module):
         self.value_head = mlp(d, d, 1)
         self.worker = Worker(d, c.heads, c.distance_shaping, cfg.env.grid)
 
-    def heads(self, o: ObsTensors):
+    def heads(self, o: ObsTensors, value: bool = True):
+        """-> (encoded, masked goal logits, V(s) or None without `value`)."""
         e = self.encoder(o)
         g_logits = masked(self.goal_head(e.z), goal_mask(o, self.resource_mask))
-        return e, g_logits, self.value_head(e.z)[:, 0]
+        return e, g_logits, self.value_head(e.z)[:, 0] if value else None
 
     def worker_logits(self, e, o: ObsTensors, goals: torch.Tensor) -> torch.Tensor:
         return masked(self.worker(e, o, goals), worker_mask(o, goals))
 
+    def greedy_goals(self, o: ObsTensors) -> tuple[Encoded, torch.Tensor]:
+        """The coordinator's mode -> (encoded, goals (A,))."""
+        e, g_logits, _ = self.heads(o, value=False)
+        return e, g_logits.argmax(-1)
+
     def greedy(self, o: ObsTensors) -> tuple[torch.Tensor, torch.Tensor]:
         """The modes of both distributions (evaluation is deterministic)."""
-        e, g_logits, _ = self.heads(o)
-        goals = g_logits.argmax(-1)
-        return goals, self.worker_logits(e, o, goals).argmax(-1)
+        e, goals = self.greedy_goals(o)
+        return goals, greedy_actions(self.worker, e, o, goals)
 
 
 def sample_masked(logits: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
@@ -166,7 +171,7 @@ def update(agent, retask, opt, chunk, returns: torch.Tensor, cfg: Config) -> dic
 # ---------------------------------------------------------------------------- 4. training
 
 def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
-    from .loop import Progress, batch_stats, episode_seeds, n_rollouts
+    from .loop import Progress, batch_stats, episode_seeds, n_rollouts, rollout_config
 
     c, t = cfg.pg, cfg.training
     torch.manual_seed(t.seed)
@@ -183,12 +188,12 @@ def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
         gen.set_state(state["gen"])
         start, n_updates, elapsed = state["rollout"], state["updates"], state["elapsed"]
     R = n_rollouts(cfg)
-    env = VectorBeeEnv(cfg)
     bar = Progress(R, "pg", enabled=not run.quiet)
     bar.update(start)
     for ro in range(start, R):
         t0 = time.monotonic()
         seeds = episode_seeds(cfg, ro)
+        env = VectorBeeEnv(rollout_config(cfg, ro))
         agent.eval()
         retask.eval()
         steps = rollout(agent, retask, env, seeds, cfg, gen)
@@ -212,8 +217,7 @@ def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
         last = ro == R - 1
         if episodes // t.eval_every != (episodes - len(seeds)) // t.eval_every or last:
             retask.eval()
-            row.update(run.evaluate(agent, retask))
-            run.save_policy(agent, retask, {"episodes": episodes, "updates": n_updates})
+            run.checkpoint(agent, retask, row, {"episodes": episodes, "updates": n_updates})
         run.log(row)
         run.save_resume({"agent": agent.state_dict(), "retask": retask.state_dict(),
                          "opt": opt.state_dict(), "gen": gen.get_state(), "rollout": ro + 1,

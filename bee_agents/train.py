@@ -2,14 +2,16 @@
 
 A run directory (default runs/<algo>) holds log.csv / log.json (the learning curve), curve.png,
 resume.pt (everything needed to continue: weights, optimiser, replay buffer, RNG states,
-position), retask.pt (the retasking net the run uses) and <algo>.pt, the checkpoint, written
-at every evaluation and at the end. Running the same command again resumes.
+position), retask.pt (the retasking net the run uses), last.pt (the policy at the latest
+evaluation) and <algo>.pt, the checkpoint kept by `training.keep` (the best validation pollen,
+or the latest). Running the same command again resumes.
 """
 
 from __future__ import annotations
 
 import json
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -58,11 +60,12 @@ def run_training(algo: str, cfg: Config, out: str | Path | None = None, resume: 
         from .pg import train
     else:
         raise ValueError(f"--algo {algo}: expected ddqn, pg or retask")
-    agent = train(cfg, run, retask, resume=resume)
+    train(cfg, run, retask, resume=resume)   # the last rollout always evaluates and checkpoints
     final = run.dir / f"{algo}.pt"
-    meta = {"episodes": cfg.training.episodes, "wall_s_this_call": round(time.monotonic() - t0, 1),
-            "train_wall_s": run.rows[-1]["wall_s"] if run.rows else None}
-    run.save_policy(agent, retask, meta, final)
+    log(f"{algo}: {time.monotonic() - t0:.0f} s in this call; kept the evaluation after "
+        f"{torch.load(final, weights_only=True)['meta']['episodes']} episodes "
+        f"(training.keep: {cfg.training.keep})")
     if save:
-        run.save_policy(agent, retask, meta, Path(save))
+        Path(save).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(final, save)
     return final

@@ -63,7 +63,11 @@ def pair_features(obs: Observation, cfg: Config) -> tuple[np.ndarray, np.ndarray
 
     feats = np.concatenate([np.broadcast_to(bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
                             np.broadcast_to(ctx[:, :, None], (B, N, O, CONTEXT_DIM))], axis=-1)
-    alive = bee[..., _B["terminated"]] < 0.5
-    room = obs.task_mask.sum(-1) < K
-    eligible = (obs.orphan_mask > 0) & (alive & room)[..., None]
-    return feats.astype(np.float32), eligible
+    return feats.astype(np.float32), eligible_pairs(obs)
+
+
+def eligible_pairs(obs: Observation) -> np.ndarray:
+    """(B, N, O) bool: a listed orphan, the bee active, a free task slot."""
+    alive = obs.bee[..., _B["terminated"]] < 0.5
+    room = obs.task_mask.sum(-1) < obs.tasks.shape[2]
+    return (obs.orphan_mask > 0) & (alive & room)[..., None]

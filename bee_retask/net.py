@@ -17,7 +17,7 @@ from bee_sim.core.world import Observation
 
 from bee_agents.encoders import MHA
 
-from .features import DIM, SLICES, pair_features
+from .features import DIM, SLICES, eligible_pairs, pair_features
 
 
 def _mlp(n_in: int, d: int) -> nn.Sequential:
@@ -50,12 +50,14 @@ def build(cfg: Config) -> RetaskNet:
 @torch.no_grad()
 def claim_scores(net: RetaskNet, obs: Observation, cfg: Config) -> np.ndarray | None:
     """Claim scores (B, N, O): p_adopt for eligible pairs, 0 elsewhere; None without orphans.
-    The world adopts where the score exceeds retask.adopt_threshold (p_adopt > 0.5)."""
+    The world adopts where the score exceeds retask.adopt_threshold (p_adopt > 0.5).
+    `net` may be anything with the RetaskNet's p_adopt (the policy's traced one)."""
     if not obs.orphan_mask.any():
         return None
-    feats, eligible = pair_features(obs, cfg)
+    eligible = eligible_pairs(obs)
     out = np.zeros(eligible.shape, dtype=np.float64)
-    if eligible.any():
+    if eligible.any():   # the features and the network only where some pair may be claimed
+        feats, _ = pair_features(obs, cfg)
         p = net.p_adopt(torch.from_numpy(feats[eligible])).double().numpy()
         out[eligible] = p
     return out

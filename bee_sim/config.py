@@ -48,6 +48,7 @@ class FlowerConfig:
     window_start: tuple[float, float] = _spec(0.0, 1.0)
     window_length: tuple[float, float] = _spec(0.0, 1.0)
     hard_fraction: float = _spec(0.0, 1.0)
+    soft_early_yield: float = _spec(0.0, 1.0)
     soft_late_yield: float = _spec(0.0, 1.0)
 
 
@@ -95,6 +96,7 @@ class RewardConfig:
     useful_offload_above: float = _spec(0.0, 1.0)
     useful_recharge_below: float = _spec(0.0, 1.0)
     low_energy_below: float = _spec(0.0, 1.0)
+    pay_lost_pollen: bool = _spec()
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,7 @@ class PGConfig:
     query_dim: int = _spec(1, 65536)
     time_scale: float = _spec(1.0, None, lo_open=True)
     harvest_range: float = _spec(0.0, None)
+    act: str = _spec(choices=("sample", "mode"))
 
 
 @dataclass(frozen=True)
@@ -159,11 +162,13 @@ class TrainingConfig:
     episodes: int = _spec(1, 10**9)
     seed: int = _spec(0, 2**63 - 1)
     envs: int = _spec(1, 100000)
+    horizons: tuple[int, ...] = _spec(1, 1000000)
     eval_every: int = _spec(1, 10**9)
     eval_scenarios: int = _spec(1, 100000)
     eval_seed: int = _spec(0, 2**63 - 1)
     threads: int = _spec(1, 1024)
     save_dtype: str = _spec(choices=("float32", "float16"))
+    keep: str = _spec(choices=("best", "last"))
 
 
 @dataclass(frozen=True)
@@ -236,6 +241,13 @@ def from_dict(tree: Mapping[str, Any], source: str = "<dict>") -> Config:
     cfg = dataclasses.replace(cfg, source=source)
     _check_relations(cfg)
     return cfg
+
+
+def from_record(tree: Mapping[str, Any], source: str = "<record>") -> Config:
+    """A config stored with a checkpoint, perhaps by an older version: a key added since
+    takes its value from config/default.yaml (a checkpoint needs only the keys that shape its
+    networks, which it holds); an unknown key or a bad value is still a one-line error."""
+    return from_dict(_merge(load_config().to_dict(), tree), source)
 
 
 def _build(cls: type, tree: Any, prefix: str, source: str, skip: tuple = ()) -> Any:

@@ -25,7 +25,9 @@ from bee_sim.vector_env import VectorBeeEnv
 
 
 def latency(cfg, name: str, n: int = 500) -> dict:
-    """observation -> action for one bee, (1, 1, ...) slices, as the ROS 2 agent calls it."""
+    """observation -> action for one bee, (1, 1, ...) slices, as the ROS 2 agent calls it.
+    Wall time, and the thread's CPU time (the same less the time other processes took the
+    core: what a loaded machine adds)."""
     pol = make_policy(name, cfg, seed=0)
     env = VectorBeeEnv(cfg)
     obs = env.reset([cfg.evaluation.seed])
@@ -40,14 +42,16 @@ def latency(cfg, name: str, n: int = 500) -> dict:
             obs = env.reset([int(rng.integers(1 << 30))])
     for s in slices[:20]:
         pol.act(s)
-    ts = []
+    ts, cpu = [], []
     for s in slices[:n]:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         pol.act(s)
         ts.append(time.perf_counter() - t0)
-    ts = np.array(ts) * 1e3
+        cpu.append(time.thread_time() - c0)
+    ts, cpu = np.array(ts) * 1e3, np.array(cpu) * 1e3
     return {"p50_ms": float(np.percentile(ts, 50)), "p99_ms": float(np.percentile(ts, 99)),
-            "mean_ms": float(ts.mean())}
+            "mean_ms": float(ts.mean()), "cpu_p50_ms": float(np.percentile(cpu, 50)),
+            "cpu_p99_ms": float(np.percentile(cpu, 99))}
 
 
 def quality(cfg, name: str, horizon: int, seeds) -> dict:

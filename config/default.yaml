@@ -18,7 +18,8 @@ flowers:
   window_start: [0.0, 0.9] # t_min / T ~ uniform in this range
   window_length: [0.02, 0.1] # (t_max - t_min) / T ~ uniform; narrow, so a window holds few passes (docs/rules.md)
   hard_fraction: 0.3       # share of flowers with a hard deadline (w_j = 1)
-  soft_late_yield: 0.5     # share of pollen (and of the harvest reward) a soft flower gives outside its window
+  soft_early_yield: 0.0    # share of pollen (and of the harvest reward) a soft flower gives before its window: it has not bloomed (docs/rules.md)
+  soft_late_yield: 0.5     # share a soft flower gives after its window (a soft deadline)
 
 bee:
   energy_max: 2000         # E_max (Table 5)
@@ -51,6 +52,7 @@ reward:                    # Table 1 and eqs. 7-11
   useful_offload_above: 0.5    # an offload is useful when the load is at least this share of capacity
   useful_recharge_below: 0.5   # a recharge is useful when energy is below this share of E_max
   low_energy_below: 0.1        # below this share of E_max a step without recharge is a missed recharge
+  pay_lost_pollen: false       # false: a harvest's rewards are scaled by the share of its pollen that fits in the load (docs/rules.md)
 
 retask:
   adopt_threshold: 0.5     # a claim with score above this asks to adopt the orphan (p_adopt > 0.5, sec. 4.8)
@@ -84,7 +86,7 @@ ddqn:                      # Table 4; the rest are our choices (docs/learners.md
 
 pg:                        # Table 4; the rest are our choices (docs/learners.md)
   gamma: 0.99
-  lr: 0.005
+  lr: 0.001                # Table 4 says 0.005: it stalls or diverges here (docs/learners.md)
   update_interval: 10      # one gradient step per this many rollout timesteps (all bees, all envs)
   value_coef: 0.5
   entropy_coef: 0.01
@@ -92,24 +94,27 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   embed_dim: 64
   heads: 4
   reward_scale: 0.01       # env reward x this before computing returns
-  normalize_advantage: true  # A_t standardised per update
+  normalize_advantage: false # true standardises A_t per update (it stalled PG at 0.005)
   resource_goal_mask: true # the resource-aware goal mask m_t of sec. 4.7
   distance_shaping: false  # the Delta Q_j term is DDQN's (sec. 4.6)
   retask_coef: 1.0         # weight of the joint retask term of eq. 18 (0 keeps the net frozen)
+  act: sample              # a trained PG acts by sampling its two distributions (the policy REINFORCE optimised) or by their modes
   pos_freqs: 8
   query_dim: 32
   time_scale: 1000
   harvest_range: 1
 
 training:                  # Table 5, and how we run it (docs/learners.md)
-  episodes: 300            # single-scenario episodes of env.horizon steps (envs of them per batched rollout)
+  episodes: 300            # single-scenario episodes (envs of them per batched rollout)
   seed: 0                  # scenario seeds seed*1000003 + episode index; also the torch seed
   envs: 10                 # scenarios stepped together in the batched env
+  horizons: [100, 200, 400] # T of each batched rollout, in turn (one network for every T: docs/learners.md)
   eval_every: 50           # episodes between evaluations against greedy (and checkpoints)
   eval_scenarios: 5        # scenarios per evaluation
   eval_seed: 500000        # validation scenario seeds start here (held out from training and tests)
   threads: 1               # torch intra-op threads
   save_dtype: float16      # dtype of the policy weights in a checkpoint (float16 keeps files small)
+  keep: best               # <algo>.pt is the evaluation with the best validation pollen (best) or the latest (last); last.pt is always the latest
 
 retask_net:                # the neural retasking network of sec. 4.8
   embed_dim: 32

@@ -8,7 +8,8 @@ PY="$VENV/bin/python"
 PYINC=$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 NPINC=$("$PY" -c 'import numpy; print(numpy.get_include())')
 [ -f "$PYINC/Python.h" ] || { echo "fix_ros_wheels: no Python.h in $PYINC" >&2; exit 1; }
-grep -rl '/opt/python/cp311-cp311' "$VENV/share" --include='*.cmake' 2>/dev/null | while read -r f; do
+# (nothing to fix is fine: a venv set up before has been fixed already)
+{ grep -rl '/opt/python/cp311-cp311' "$VENV/share" --include='*.cmake' 2>/dev/null || true; } | while read -r f; do
   sed -i -e "s#/opt/python/cp311-cp311/include/python3.11#$PYINC#g" \
          -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$NPINC#g" "$f"
 done

@@ -25,7 +25,8 @@ def test_defaults_hold_the_papers_tables(default_cfg):
             c.bee.cost.harvest) == (1, 5, 5, 10)
     assert c.flowers.priorities == (0.3, 0.6, 0.99)
     assert (c.ddqn.lr_worker, c.ddqn.lr_goal, c.ddqn.buffer, c.ddqn.batch) == (3e-5, 1e-3, 50000, 64)
-    assert (c.pg.lr, c.pg.update_interval, c.pg.value_coef, c.pg.entropy_coef) == (0.005, 10, 0.5, 0.01)
+    # Table 4's PG lr is 0.005; ours is 0.001, a measured deviation (docs/learners.md)
+    assert (c.pg.lr, c.pg.update_interval, c.pg.value_coef, c.pg.entropy_coef) == (0.001, 10, 0.5, 0.01)
     assert c.training.episodes == 300
     assert c.evaluation.horizons == tuple(range(100, 1001, 100))
     assert (c.evaluation.scenarios, c.evaluation.runs) == (10, 3)

@@ -3,6 +3,7 @@ checkpoints (save -> load gives identical actions; bad files are one-line errors
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -108,8 +109,8 @@ def test_tiny_pg_training_beats_random(tmp_path):
     REINFORCE must beat the uniform random policy on held-out scenarios."""
     from bee_agents.train import run_training
     cfg = load_config("tiny", SMALL + [
-        "failures.fraction=0", "env.horizon=24", "training.episodes=48", "training.envs=8",
-        "training.eval_every=48", "training.eval_scenarios=4", "retask_net.label_scenarios=1",
+        "failures.fraction=0", "env.horizon=24", "training.horizons=[24]", "training.episodes=48", "training.envs=8",
+        "training.eval_every=16", "training.eval_scenarios=4", "retask_net.label_scenarios=1",
         "retask_net.epochs=1", "pg.lr=0.01", "training.save_dtype=float32"])
     path = run_training("pg", cfg, out=tmp_path / "run", quiet=True)
     _, _, agent, retask, _ = load_checkpoint(path, "pg")
@@ -119,6 +120,14 @@ def test_tiny_pg_training_beats_random(tmp_path):
     assert learned["reward"] > rand["reward"]
     assert learned["pollen"] > rand["pollen"]
     assert (tmp_path / "run" / "log.csv").is_file() and (tmp_path / "run" / "curve.png").is_file()
+    # training.keep = best: the checkpoint is the evaluation with the best validation pollen
+    rows = [r for r in json.loads((tmp_path / "run" / "log.json").read_text())["rows"]
+            if "eval_pollen" in r]
+    assert len(rows) == 3
+    meta = torch.load(path, weights_only=True)["meta"]
+    assert meta["eval_pollen"] == max(r["eval_pollen"] for r in rows)
+    last = torch.load(tmp_path / "run" / "last.pt", weights_only=True)["meta"]
+    assert last["episodes"] == 48 and last["eval_pollen"] == rows[-1]["eval_pollen"]
 
 
 @pytest.mark.parametrize("algo,dtype", [("ddqn", "float32"), ("pg", "float16")])
@@ -131,21 +140,40 @@ def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
     env = VectorBeeEnv(cfg)
     obs = env.reset([11, 12])
     p1 = make_policy(algo, cfg, seed=0, checkpoint=str(path))
-    p2 = make_policy(algo, cfg, seed=5, checkpoint=str(path))
+    p2 = make_policy(algo, cfg, seed=0, checkpoint=str(path))
+    other_seed = make_policy(algo, cfg, seed=5, checkpoint=str(path))
     live = LearnedPolicy(cfg, algo, agent, retask)
+    differs = False
     for _ in range(cfg.env.horizon):
         a1, c1 = p1.act(obs)
         a2, c2 = p2.act(obs)
         assert np.array_equal(a1, a2) and (c1 is None) == (c2 is None)
         if c1 is not None:
             assert np.array_equal(c1, c2)
+        differs |= not np.array_equal(other_seed.act(obs)[0], a1)
         if dtype == "float32":
             assert np.array_equal(live.act(obs)[0], a1)
-        # a single bee's slice gives that bee's action (the ROS 2 agent process)
-        one = type(obs)(**{k: (v[:1, 2:3] if k != "orphan_ids" else v[:1])
-                           for k, v in vars(obs).items()})
-        assert p1.act(one)[0][0, 0] == a1[0, 2]
+        # each bee's own slice gives that bee's action (the ROS 2 agent process)
+        for b, i in ((0, 2), (1, 0), (1, cfg.env.bees - 1)):
+            one = type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
+                               for k, v in vars(obs).items()})
+            assert p1.act(one)[0][0, 0] == a1[b, i]
         obs, *_ = env.step(a1, c1)
+    # DDQN acts by its argmax whatever the seed; PG samples, and the seed picks the draws
+    assert differs == (algo == "pg")
+
+
+def test_a_checkpoint_from_before_a_new_config_key_still_loads(cfg, tmp_path):
+    agent, retask = pg.PGAgent(cfg).eval(), build_retask(cfg).eval()
+    path = save_checkpoint(tmp_path / "pg.pt", "pg", cfg, agent, retask, {})
+    ck = torch.load(path, weights_only=True)
+    del ck["config"]["pg"]["act"]                 # written before pg.act existed
+    torch.save(ck, path)
+    make_policy("pg", cfg, checkpoint=str(path))
+    ck["config"]["pg"]["no_such_key"] = 1          # but a key this code does not know is not
+    torch.save(ck, path)
+    with pytest.raises(CheckpointError, match="no_such_key"):
+        make_policy("pg", cfg, checkpoint=str(path))
 
 
 def test_bad_checkpoints_are_one_line_errors(cfg, tmp_path):

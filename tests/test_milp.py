@@ -69,7 +69,9 @@ def test_options_are_exactly_what_the_world_allows(tiny):
             for k in open_slots:
                 j = int(obs.task_ids[0, i, k])
                 inside = scenario.t_min[j] <= t <= scenario.t_max[j]
-                if inside or not scenario.hard[j]:
+                soft_share = (tiny.flowers.soft_early_yield if t < scenario.t_min[j]
+                              else tiny.flowers.soft_late_yield)
+                if inside or (not scenario.hard[j] and soft_share > 0):
                     want.add(j)
             assert opts[(i, t)] == want, (i, t)
             checked += len(want)
@@ -78,7 +80,7 @@ def test_options_are_exactly_what_the_world_allows(tiny):
 
 
 def test_oracle_options_on_orphans_start_the_step_after_the_failure(tiny):
-    scenario = generate(tiny, 2)
+    scenario = generate(tiny, 3)    # an orphan in its window the step after its owner fails
     cand = candidates(tiny, scenario, "oracle")
     assert cand.adopt.any()
     owner_fail = scenario.fail_step[scenario.owner[cand.flower[cand.adopt]]]
@@ -106,7 +108,7 @@ def test_paper_plan_replays_to_exactly_the_milp_objective(tiny, solver):
 def test_pinned_optima_of_one_tiny_scenario(tiny):
     scenario = generate(tiny, 3)
     res = solve_variants(tiny, scenario)
-    assert [res[v].pollen for v in ("paper", "oracle", "static")] == [146.5, 128.0, 89.5]
+    assert [res[v].pollen for v in ("paper", "oracle", "static")] == [146.5, 128.0, 79.5]
     assert all(r.matches for r in res.values())
 
 
@@ -287,7 +289,7 @@ def test_bee_sim_milp_prints_each_variant(capsys):
     assert bee_sim_main(["milp", "--config", "tiny", "--seed", "3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {v: out["variants"][v]["pollen"] for v in out["variants"]} == {
-        "paper": 146.5, "oracle": 128.0, "static": 89.5}
+        "paper": 146.5, "oracle": 128.0, "static": 79.5}
     assert out["variants"]["paper"]["matches"] and out["recorded"] is None
 
 
@@ -325,7 +327,7 @@ def test_milp_of_a_recording_prints_the_run_as_percent_of_each_variant(tiny, tmp
     pollen = _record(path, tiny, 3)
     assert milp_main([str(path), "--solver", "highs"]) == 0
     out = capsys.readouterr().out
-    pct = [100 * pollen / v for v in (146.5, 128.0, 89.5)]
+    pct = [100 * pollen / v for v in (146.5, 128.0, 79.5)]
     assert (f"policy greedy, pollen {pollen:.1f} = {pct[0]:.1f}% of paper, {pct[1]:.1f}% of "
             f"oracle, {pct[2]:.1f}% of static") in out
     bad = tmp_path / "bad.mcap"

@@ -77,12 +77,31 @@ def test_hard_flower_outside_window_gives_nothing_and_stays(tiny_cfg):
     assert world.score().late_harvests == 1 and world.score().invalid_actions == 0
 
 
-def test_soft_flower_outside_window_gives_the_late_share(tiny_cfg):
+def test_soft_flower_before_its_window_has_not_bloomed(tiny_cfg):
     world = one_bee_world(tiny_cfg, dict(hard=False, t_min=5, t_max=9))
+    res = step1(world, HARVEST + 0)
+    assert not world.harvested[0, 0]
+    assert world.load[0, 0] == 0.0 and res.reward[0, 0] == 0.0
+    assert world.score().late_harvests == 1
+
+
+def test_soft_early_yield_is_a_config_value(tiny_cfg):
+    cfg = tiny_cfg.replace(**{"flowers.soft_early_yield": 0.5})
+    world = one_bee_world(cfg, dict(hard=False, t_min=5, t_max=9))
     res = step1(world, HARVEST + 0)
     assert world.harvested[0, 0]
     assert world.load[0, 0] == 6.0
     assert res.reward[0, 0] == pytest.approx(10 * 0.5 + 15 * 0.6)
+
+
+def test_soft_flower_after_its_window_gives_the_late_share(tiny_cfg):
+    world = one_bee_world(tiny_cfg, dict(hard=False, col=0, t_min=0, t_max=2), bee=(2, 0, None))
+    for _ in range(5):  # the bee laps the 5-column row: back on the flower at t = 5
+        step1(world, DO_NOTHING)
+    res = step1(world, HARVEST + 0)
+    assert world.harvested[0, 0]
+    assert world.load[0, 0] == 6.0
+    assert res.reward[0, 0] == pytest.approx((10 - 5) / 10 * 10 * 0.5 + 15 * 0.6)
 
 
 def test_hard_deadline_bonus_and_time_decay(tiny_cfg):
@@ -102,7 +121,22 @@ def test_overflow_is_lost_and_penalised(tiny_cfg):
     res = step1(world, HARVEST + 0)
     assert world.load[0, 0] == 100.0
     assert world.score().pollen == 5.0 and world.score().pollen_lost == 7.0
-    assert res.reward[0, 0] == pytest.approx(10 - 10 + 15 * 0.6)
+    kept = 5 / 12   # the harvest terms pay only for the pollen that fits in the load
+    assert res.reward[0, 0] == pytest.approx((10 + 15 * 0.6) * kept - 10)
+
+
+def test_a_harvest_into_a_full_load_earns_only_the_penalty(tiny_cfg):
+    world = one_bee_world(tiny_cfg)
+    world.load[0, 0] = 100.0
+    res = step1(world, HARVEST + 0)
+    assert world.harvested[0, 0] and world.score().pollen_lost == 12.0
+    assert res.reward[0, 0] == pytest.approx(-10)
+
+
+def test_pay_lost_pollen_restores_the_full_harvest_reward(tiny_cfg):
+    world = one_bee_world(tiny_cfg.replace(**{"reward.pay_lost_pollen": True}))
+    world.load[0, 0] = 100.0
+    assert step1(world, HARVEST + 0).reward[0, 0] == pytest.approx(10 - 10 + 15 * 0.6)
 
 
 def test_missed_harvest_is_penalised(tiny_cfg):

@@ -33,6 +33,18 @@ def test_distributed_greedy_equals_in_process(tmp_path, preset, seed):
     assert expected.score.orphans_adopted > 0 or preset == "default"  # retask was exercised
 
 
+def test_distributed_pg_draws_what_the_in_process_pg_draws(tmp_path):
+    """10 torch agent processes with the shipped PG checkpoint: a PG samples its actions,
+    and a bee in its own process draws exactly what the in-process policy draws for it."""
+    result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", "pg",
+                          "--no-record", timeout=300)
+    cfg = load_config("default", ["env.horizon=40"])
+    expected = run_episode(cfg, make_policy("pg", cfg, 7), seed=7)
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+    assert result["late_actions"] == 0
+
+
 def test_tiny_run_adopts_orphans_through_the_retask_node(tmp_path):
     result, _ = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--no-record")
     assert result["score"]["orphans_adopted"] == in_process("tiny", 3).score.orphans_adopted > 0

@@ -246,10 +246,12 @@ class World:
         harvesting = kind == HARVEST
 
         # 2. effects and rewards ----------------------------------------------
-        in_window = (self._slot_t_min[b, bn, slot] <= t) & (t <= self._slot_t_max[b, bn, slot])
+        early = t < self._slot_t_min[b, bn, slot]
+        in_window = ~early & (t <= self._slot_t_max[b, bn, slot])
         hard = self._slot_hard[b, bn, slot]
-        success = harvesting & (in_window | ~hard)
-        yield_frac = np.where(in_window, 1.0, cfg.flowers.soft_late_yield)
+        yield_frac = np.where(in_window, 1.0, np.where(hard, 0.0, np.where(
+            early, cfg.flowers.soft_early_yield, cfg.flowers.soft_late_yield)))
+        success = harvesting & (yield_frac > 0)
         gained = np.where(success, self._slot_pollen[b, bn, slot] * yield_frac, 0.0)
         stored = np.minimum(gained, cfg.bee.capacity - load0)
         lost = gained - stored
@@ -260,7 +262,10 @@ class World:
         load = np.where(offload, 0.0, load0 + stored)
 
         e_max, cap = cfg.bee.energy_max, cfg.bee.capacity
-        base = (np.where(success, rw.harvest * yield_frac, 0.0)
+        # the harvest terms pay for the pollen kept: a harvest into a full load earns nothing
+        kept = (np.ones_like(gained) if rw.pay_lost_pollen
+                else np.divide(stored, gained, out=np.zeros_like(gained), where=gained > 0))
+        base = (np.where(success, rw.harvest * yield_frac * kept, 0.0)
                 + np.where(kind == DO_NOTHING, rw.do_nothing, 0.0)
                 + np.where(offload & (load0 >= rw.useful_offload_above * cap), rw.groom, 0.0)
                 + np.where(recharge & (energy0 < rw.useful_recharge_below * e_max), rw.groom, 0.0)
@@ -268,12 +273,12 @@ class World:
                 + np.where(lost > 0, rw.missed_offload, 0.0)
                 + np.where(alive & (energy0 < rw.low_energy_below * e_max) & ~recharge,
                            rw.missed_recharge, 0.0))
-        deadline = np.where(success & hard & in_window, rw.hard_deadline, 0.0)
+        deadline = np.where(success & hard & in_window, rw.hard_deadline * kept, 0.0)
         reward = (T - t) / T * (base + deadline)
         reward = np.where(alive, reward, 0.0)
 
         if success.any():
-            reward += self._cooperation(success, target_safe)
+            reward += self._cooperation(success, target_safe) * kept
             eb, en = np.nonzero(success)
             ef = target_safe[eb, en]
             self.harvested[eb, ef] = True
@@ -419,7 +424,7 @@ class World:
         # a harvest the bee should not pass up (the missed-harvest penalty of the next step):
         # in its window, or soft with the window gone (it will never give more than now)
         in_window = (self._slot_t_min <= t) & (t <= self._slot_t_max)
-        past_soft = (t > self._slot_t_max) & ~self._slot_hard
+        past_soft = (t > self._slot_t_max) & ~self._slot_hard & (self.cfg.flowers.soft_late_yield > 0)
         self._harvestable_now = (open_ & (in_window | past_soft)).any(axis=2)
 
         # shared orphan list: the first O orphans by flower id, built only where there are any

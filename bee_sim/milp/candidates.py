@@ -73,7 +73,8 @@ def candidates(cfg: Config, scenario: Scenario, variant: str) -> Candidates:
       the step after bee k fails, any task of k (an orphan it would claim at k's failure step).
 
     A hard flower outside its window gives nothing and stays unharvested, so it has no option
-    there; a soft flower outside its window gives `soft_late_yield` of its pollen.
+    there; a soft flower gives `soft_early_yield` of its pollen before its window and
+    `soft_late_yield` after it (an option only where that share is above zero).
     """
     if variant not in VARIANTS_SOLVED:
         raise ValueError(f"unknown MILP variant {variant!r}: expected one of "
@@ -97,8 +98,9 @@ def candidates(cfg: Config, scenario: Scenario, variant: str) -> Candidates:
         allowed = allowed | adopt
     in_window = ((scenario.t_min[None, None, :] <= steps[None, :, None])
                  & (steps[None, :, None] <= scenario.t_max[None, None, :]))
-    frac = np.where(in_window, 1.0,
-                    np.where(scenario.hard[None, None, :], 0.0, cfg.flowers.soft_late_yield))
+    early = steps[None, :, None] < scenario.t_min[None, None, :]
+    frac = np.where(in_window, 1.0, np.where(scenario.hard[None, None, :], 0.0, np.where(
+        early, cfg.flowers.soft_early_yield, cfg.flowers.soft_late_yield)))
     value = frac * scenario.pollen[None, None, :]
     keep = reach & alive[:, :, None] & allowed & (value > 0)
     b, t, j = np.nonzero(keep)
