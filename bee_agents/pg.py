@@ -25,6 +25,7 @@ from bee_sim.config import Config
 from bee_sim.vector_env import VectorBeeEnv
 
 from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
+from .sampling import gumbel_max
 from .hierarchy import N_GOALS, Worker, goal_mask, greedy_actions, masked, worker_mask
 
 
@@ -63,8 +64,7 @@ class PGAgent(nn.Module):
 
 def sample_masked(logits: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     """Sample from Softmax(logits) with -inf entries never drawn (Gumbel-max)."""
-    u = torch.rand(logits.shape, generator=gen).clamp_(1e-12, 1 - 1e-7)
-    return (logits - torch.log(-torch.log(u))).argmax(-1)
+    return gumbel_max(logits, torch.rand(logits.shape, generator=gen).clamp_(1e-12, 1 - 1e-7))
 
 
 def log_softmax_masked(logits: torch.Tensor) -> torch.Tensor:

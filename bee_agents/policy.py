@@ -235,10 +235,10 @@ class TracedRetask:
         return self.cache("p_adopt", (x.shape, x.dtype), lambda: _PAdopt(self.net), (x,))
 
 
-def _warm(greedy: TracedGreedy, retask: TracedRetask, cfg: Config, seed: int = 0) -> None:
+def _warm(greedy: TracedGreedy | None, retask: TracedRetask, cfg: Config, seed: int = 0) -> None:
     """Trace and check, on random inputs, all that one bee's (1, 1) slice can need, so that
-    no decision waits for a trace or a check: the coordinator, both worker blocks, p_adopt
-    for 1..max_orphans pairs."""
+    no decision waits for a trace or a check: the coordinator and both worker blocks (unless
+    `greedy` is None), p_adopt for 1..max_orphans pairs."""
     from bee_retask.features import DIM
     g = torch.Generator().manual_seed(seed)
     K = cfg.env.max_tasks
@@ -247,7 +247,7 @@ def _warm(greedy: TracedGreedy, retask: TracedRetask, cfg: Config, seed: int = 0
                    task_mask=torch.rand(1, K, generator=g) < 0.5,
                    action_mask=torch.ones(1, 3 + K, dtype=torch.bool))
     with torch.inference_mode():
-        for blocks in ((True, False), (False, True)):
+        for blocks in ((True, False), (False, True)) if greedy is not None else ():
             greedy(o, blocks)
         for n in range(1, cfg.env.max_orphans + 1):
             retask.p_adopt(torch.rand(n, DIM, generator=g))
@@ -261,16 +261,17 @@ class LearnedPolicy:
     def __init__(self, cfg: Config, algo: str, agent, retask, threads: int | None = None,
                  traced: bool = False):
         self.cfg, self.name, self.agent, self.retask = cfg, algo, agent, retask
+        self.sampled = algo == "pg" and cfg.pg.act == "sample"   # no argmax path to trace
+        self.seed = 0
         self.greedy, self.claim_net = agent.greedy, retask
         if traced:
             cache = TraceCache()
-            self.greedy, self.claim_net = TracedGreedy(agent, cache), TracedRetask(retask, cache)
-            _warm(self.greedy, self.claim_net, cfg)
+            self.claim_net = TracedRetask(retask, cache)
+            if not self.sampled:
+                self.greedy = TracedGreedy(agent, cache)
+            _warm(None if self.sampled else self.greedy, self.claim_net, cfg)
         if threads is not None:
             torch.set_num_threads(threads)
-
-        self.sampled = algo == "pg" and cfg.pg.act == "sample"
-        self.seed = 0
 
     def reset(self, seed: int | None = None) -> None:
         self.seed = 0 if seed is None else int(seed)

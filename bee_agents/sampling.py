@@ -36,9 +36,14 @@ def uniforms(seed: int, row: np.ndarray, step: np.ndarray, stage: int, n: int) -
     return ((z >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
 
 
+def gumbel_max(logits: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """One draw per row of Softmax(logits), given uniforms `u` of its shape (Gumbel-max);
+    -inf entries are never drawn."""
+    return (logits - torch.log(-torch.log(u))).argmax(-1)
+
+
 def sample(logits: torch.Tensor, seed: int, row: np.ndarray, step: np.ndarray,
            stage: int) -> torch.Tensor:
-    """One draw per row of Softmax(logits) (Gumbel-max); -inf entries are never drawn."""
-    u = uniforms(seed, row, step, stage, logits.shape[-1])
-    noisy = logits.double() - torch.from_numpy(np.log(-np.log(u)))
-    return noisy.argmax(-1)
+    """gumbel_max with the counter-based uniforms of (seed, row, step, stage)."""
+    u = torch.from_numpy(uniforms(seed, row, step, stage, logits.shape[-1]))
+    return gumbel_max(logits.double(), u)

@@ -62,9 +62,9 @@ def run_training(algo: str, cfg: Config, out: str | Path | None = None, resume: 
         raise ValueError(f"--algo {algo}: expected ddqn, pg or retask")
     train(cfg, run, retask, resume=resume)   # the last rollout always evaluates and checkpoints
     final = run.dir / f"{algo}.pt"
+    kept = [r["episodes"] for r in run.rows if r.get("kept")]
     log(f"{algo}: {time.monotonic() - t0:.0f} s in this call; kept the evaluation after "
-        f"{torch.load(final, weights_only=True)['meta']['episodes']} episodes "
-        f"(training.keep: {cfg.training.keep})")
+        f"{kept[-1] if kept else '?'} episodes (training.keep: {cfg.training.keep})")
     if save:
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(final, save)

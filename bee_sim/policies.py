@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import Config
 from .core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, Observation
+from .core.harvest import not_to_pass_up
 from .core.reach import row_reaches, steps_until_reach
 from .core.world import BEE_FEATURES, FLOWER_FEATURES
 
@@ -65,10 +66,9 @@ class GreedyPolicy:
         bee, tasks = obs.bee, obs.tasks
         energy, load, now = bee[..., _BEE["energy"]], bee[..., _BEE["load"]], bee[..., _BEE["time"]]
         t_min, t_max = tasks[..., _FL["t_min"]], tasks[..., _FL["t_max"]]
-        in_window = (t_min <= now[..., None]) & (now[..., None] <= t_max)
-        soft_past = (tasks[..., _FL["hard"]] == 0) & (now[..., None] > t_max)
         open_ = obs.action_mask[..., HARVEST:] > 0
-        worth = open_ & (in_window | soft_past)
+        worth = open_ & not_to_pass_up(now[..., None], t_min, t_max, tasks[..., _FL["hard"]] > 0.5,
+                                       self.cfg.flowers)
         # earliest deadline first, then highest priority, then lowest slot
         key = np.where(worth, t_max - 1e-3 * tasks[..., _FL["priority"]], np.inf)
         best = key.argmin(axis=-1)

@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from ..config import Config
+from . import harvest
 from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
 from .claims import NO_WINNER, resolve_claims
 from .reach import in_reach
@@ -246,11 +247,10 @@ class World:
         harvesting = kind == HARVEST
 
         # 2. effects and rewards ----------------------------------------------
-        early = t < self._slot_t_min[b, bn, slot]
-        in_window = ~early & (t <= self._slot_t_max[b, bn, slot])
+        t_min, t_max = self._slot_t_min[b, bn, slot], self._slot_t_max[b, bn, slot]
+        in_window = (t_min <= t) & (t <= t_max)
         hard = self._slot_hard[b, bn, slot]
-        yield_frac = np.where(in_window, 1.0, np.where(hard, 0.0, np.where(
-            early, cfg.flowers.soft_early_yield, cfg.flowers.soft_late_yield)))
+        yield_frac = harvest.share(t, t_min, t_max, hard, cfg.flowers)
         success = harvesting & (yield_frac > 0)
         gained = np.where(success, self._slot_pollen[b, bn, slot] * yield_frac, 0.0)
         stored = np.minimum(gained, cfg.bee.capacity - load0)
@@ -421,11 +421,9 @@ class World:
         if dead.any():
             action_mask[dead] = 0
             action_mask[dead, DO_NOTHING] = 1
-        # a harvest the bee should not pass up (the missed-harvest penalty of the next step):
-        # in its window, or soft with the window gone (it will never give more than now)
-        in_window = (self._slot_t_min <= t) & (t <= self._slot_t_max)
-        past_soft = (t > self._slot_t_max) & ~self._slot_hard & (self.cfg.flowers.soft_late_yield > 0)
-        self._harvestable_now = (open_ & (in_window | past_soft)).any(axis=2)
+        # a harvest the bee should not pass up (the missed-harvest penalty of the next step)
+        self._harvestable_now = (open_ & harvest.not_to_pass_up(
+            t, self._slot_t_min, self._slot_t_max, self._slot_hard, self.cfg.flowers)).any(axis=2)
 
         # shared orphan list: the first O orphans by flower id, built only where there are any
         orphan_ids, orphans, orphan_mask = self._orphan_list()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..core.harvest import share
 from ..core.reach import in_reach
 from ..core.scenario import NO_FAILURE, Scenario
 
@@ -98,9 +99,8 @@ def candidates(cfg: Config, scenario: Scenario, variant: str) -> Candidates:
         allowed = allowed | adopt
     in_window = ((scenario.t_min[None, None, :] <= steps[None, :, None])
                  & (steps[None, :, None] <= scenario.t_max[None, None, :]))
-    early = steps[None, :, None] < scenario.t_min[None, None, :]
-    frac = np.where(in_window, 1.0, np.where(scenario.hard[None, None, :], 0.0, np.where(
-        early, cfg.flowers.soft_early_yield, cfg.flowers.soft_late_yield)))
+    frac = share(steps[None, :, None], scenario.t_min[None, None, :],
+                 scenario.t_max[None, None, :], scenario.hard[None, None, :], cfg.flowers)
     value = frac * scenario.pollen[None, None, :]
     keep = reach & alive[:, :, None] & allowed & (value > 0)
     b, t, j = np.nonzero(keep)
