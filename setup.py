@@ -1,10 +1,20 @@
-"""bee_sim: an ament_python ROS 2 package that also installs with plain pip."""
+"""bee_sim: an ament_python ROS 2 package that also installs with plain pip.
+
+`pip install .` gives the world library (core, envs, reference policies, renderer); the
+extras add the parts a user may not need: `[ros]` the service and its recordings, `[learners]`
+the learned policies (torch), `[milp]` the MILP baselines, `[study]` the evaluation study,
+`[dev]` the test and lint tools. requirements.txt pins them all for the workspace.
+"""
 
 from glob import glob
 
 from setuptools import setup
 
 PACKAGE = "bee_sim"
+ROS = ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "mcap", "mcap-ros2-support"]
+MILP = ["pulp", "highspy"]
+LEARNERS = ["torch"]
+STUDY = [*MILP, "scipy", "matplotlib"]
 
 setup(
     name=PACKAGE,
@@ -18,14 +28,27 @@ setup(
         (f"share/{PACKAGE}/checkpoints", sorted(glob("checkpoints/*.pt"))),
         ("bin", ["scripts/ros2", "scripts/bee-sim"]),
     ],
-    python_requires=">=3.10",
-    install_requires=["numpy", "PyYAML", "pillow", "gymnasium", "pettingzoo"],
+    python_requires=">=3.11",
+    install_requires=["numpy>=2", "PyYAML", "pillow", "gymnasium>=1", "pettingzoo>=1.25"],
+    extras_require={
+        "ros": ROS,
+        "learners": LEARNERS,
+        "milp": MILP,
+        "study": STUDY,
+        "all": [*ROS, *LEARNERS, *STUDY],
+        "dev": ["pytest", "ruff", "mypy", "types-PyYAML"],
+    },
     zip_safe=True,
     maintainer="bee_sim developers",
     maintainer_email="dev@bee-sim.local",
     description="Bee-foraging multi-agent world (HDRL paper) as a library and a ROS 2 service.",
     license="Apache-2.0",
     entry_points={
+        # policies above the world library, found by bee_sim.policies.make_policy
+        "bee_sim.policies": [
+            "ddqn = bee_agents.policy:make_ddqn",
+            "pg = bee_agents.policy:make_pg",
+        ],
         "console_scripts": [
             "bee-sim = bee_sim.cli:main",
             "world = bee_sim.ros.world_node:main",

@@ -1,15 +1,24 @@
-"""`bee-sim train`: registered into bee_sim.cli by `register(subparsers)`."""
+"""`bee-sim train`: registered into bee_sim.cli by `register(subparsers)`.
+
+This module loads no torch (`bee-sim episode --policy greedy` imports it with the rest of the
+command line); the trainers are imported when `bee-sim train` runs.
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from bee_sim.cliargs import add_config_arguments, overrides
+
+from .config import ALGOS, load_learner_config
+
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from bee_sim.config import load_config
-
+    # torch is an optional extra of the world library: the trainers (and torch) load only
+    # when a training runs, not for every `bee-sim` command
     from .train import run_training
-    cfg = load_config(args.config, list(args.overrides))
+
+    cfg = load_learner_config(args.config, overrides(args), args.learners)
     path = run_training(args.algo, cfg, out=args.out, resume=not args.no_resume,
                         quiet=args.quiet, save=args.save)
     print(f"bee-sim train: {args.algo} done; wrote {path}"
@@ -17,14 +26,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="train a learned policy (ddqn, pg) or the "
                                             "retasking net on the batched env")
-    p.add_argument("--algo", required=True, choices=("ddqn", "pg", "retask"))
-    p.add_argument("--config", default=None,
-                   help="config file or preset name (default: config/default.yaml)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="override a config value, e.g. training.episodes=20")
+    p.add_argument("--algo", required=True, choices=(*ALGOS, "retask"))
+    add_config_arguments(p, horizon=False, seed=None, example="training.episodes=20")
+    p.add_argument("--learners", default=None, metavar="FILE",
+                   help="the learners' config file or preset (default: config/learners.yaml); "
+                        "--set ddqn.*, pg.*, training.*, retask_net.* override its keys, "
+                        "--set env.* and the other world sections the world's")
     p.add_argument("--out", default=None, help="run directory (default runs/<algo>); "
                                                "an existing run there is resumed")
     p.add_argument("--save", default=None, metavar="PATH",

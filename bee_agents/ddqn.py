@@ -16,30 +16,28 @@ import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from bee_sim.config import Config
+from bee_retask.net import RetaskNet, claim_scores
 from bee_sim.vector_env import VectorBeeEnv
 
+from .config import DDQNConfig, LearnerConfig
 from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
-from .hierarchy import (N_GOALS, Worker, context, goal_mask, greedy_actions, masked,
-                        worker_mask)
-
+from .hierarchy import N_GOALS, Worker, context, goal_mask, greedy_actions, masked, worker_mask
+from .loop import Progress, Run, episode_seeds, n_rollouts, rollout_config, score_stats, total_steps
 
 # ---------------------------------------------------------------------------- 1. network
 
 class DDQNAgent(nn.Module):
-    def __init__(self, cfg: Config):
+    def __init__(self, c: DDQNConfig, grid: int):
         super().__init__()
-        c = cfg.ddqn
         d = c.embed_dim
         self.resource_mask = c.resource_goal_mask
-        self.encoder = TaskAwareEncoder(d, c.heads, cfg.env.grid, c)
+        self.encoder = TaskAwareEncoder(d, c.heads, grid, c)
         self.ctx = mlp(3, d, d)
         self.fusion = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU())
         self.goal_head = mlp(d, d, N_GOALS)
-        self.worker = Worker(d, c.heads, c.distance_shaping, cfg.env.grid)
+        self.worker = Worker(d, c.heads, c.distance_shaping, grid)
 
     def goal_params(self):
         return [*self.ctx.parameters(), *self.fusion.parameters(), *self.goal_head.parameters()]
@@ -79,8 +77,7 @@ def act_epsilon(agent: DDQNAgent, o: ObsTensors, eps: float, rng: np.random.Gene
     return goals, actions
 
 
-def epsilon_at(cfg: Config, step: int, total: int) -> float:
-    c = cfg.ddqn
+def epsilon_at(c: DDQNConfig, step: int, total: int) -> float:
     frac = min(1.0, step / max(1.0, c.epsilon_fraction * total))
     return c.epsilon_start + frac * (c.epsilon_end - c.epsilon_start)
 
@@ -122,7 +119,7 @@ class Replay:
 
     def sample(self, batch: int):
         i = self.rng.integers(0, self.n, batch)
-        mk = lambda s: ObsTensors(*(torch.from_numpy(s[k][i]) for k in self.FIELDS))  # noqa: E731
+        mk = lambda s: ObsTensors(*(torch.from_numpy(s[k][i]) for k in self.FIELDS))
         return (mk(self.s), torch.from_numpy(self.goal[i]), torch.from_numpy(self.action[i]),
                 torch.from_numpy(self.reward[i]), mk(self.s2), torch.from_numpy(self.done[i]))
 
@@ -164,14 +161,14 @@ def td_targets(online: DDQNAgent, target: DDQNAgent, o2: ObsTensors, reward, don
     return y_goal, y_work
 
 
-def update(online, target, opt, batch, cfg: Config) -> float:
-    c = cfg.ddqn
+def update(online: DDQNAgent, target: DDQNAgent, opt: torch.optim.Optimizer, batch,
+           c: DDQNConfig) -> float:
     o, g, a, r, o2, d = batch
     y_goal, y_work = td_targets(online, target, o2, r, d, c.gamma)
     e = online.encoder(o)
     q_goal = online.goal_q(e, o).gather(-1, g[:, None])[:, 0]
     q_work = online.worker(e, o, g).gather(-1, a[:, None])[:, 0]
-    loss = F.mse_loss(q_goal, y_goal) + F.mse_loss(q_work, y_work)
+    loss = nn.functional.mse_loss(q_goal, y_goal) + nn.functional.mse_loss(q_work, y_work)
     opt.zero_grad()
     loss.backward()
     nn.utils.clip_grad_norm_(online.parameters(), c.grad_clip)
@@ -179,28 +176,23 @@ def update(online, target, opt, batch, cfg: Config) -> float:
     return float(loss.detach())
 
 
-def make_optimizer(agent: DDQNAgent, cfg: Config) -> torch.optim.Optimizer:
+def make_optimizer(agent: DDQNAgent, c: DDQNConfig) -> torch.optim.Optimizer:
     goal = {id(p) for p in agent.goal_params()}
     rest = [p for p in agent.parameters() if id(p) not in goal]
-    return torch.optim.Adam([{"params": rest, "lr": cfg.ddqn.lr_worker},
-                             {"params": agent.goal_params(), "lr": cfg.ddqn.lr_goal}])
+    return torch.optim.Adam([{"params": rest, "lr": c.lr_worker},
+                             {"params": agent.goal_params(), "lr": c.lr_goal}])
 
 
 # ---------------------------------------------------------------------------- 5. training
 
-def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
+def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) -> DDQNAgent:
     """Train on cfg.training.episodes scenarios; `retask` (frozen) supplies the claims."""
-    from bee_retask.net import claim_scores
-
-    from .loop import (Progress, batch_stats, episode_seeds, n_rollouts, rollout_config,
-                       total_steps as count_steps)
-
     c, t = cfg.ddqn, cfg.training
     torch.manual_seed(t.seed)
-    agent = DDQNAgent(cfg)
+    agent = DDQNAgent(c, cfg.world.env.grid)
     target = copy.deepcopy(agent)
-    opt = make_optimizer(agent, cfg)
-    replay = Replay(c.buffer, cfg.env.max_tasks, t.seed)
+    opt = make_optimizer(agent, c)
+    replay = Replay(c.buffer, cfg.world.env.max_tasks, t.seed)
     rng = np.random.default_rng(t.seed)
     start, step, n_updates, elapsed = 0, 0, 0, 0.0
     state = run.load_resume() if resume else None
@@ -215,7 +207,7 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
                                            state["elapsed"])
     retask.eval()
     R = n_rollouts(cfg)
-    total_steps = count_steps(cfg)
+    total = total_steps(cfg)
     bar = Progress(R, "ddqn", enabled=not run.quiet)
     bar.update(start)
     for rollout in range(start, R):
@@ -226,10 +218,10 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
         o = obs_tensors(obs)
         done, losses, agent_steps = False, [], 0
         while not done:
-            eps = epsilon_at(cfg, step, total_steps)
+            eps = epsilon_at(c, step, total)
             goals, actions = act_epsilon(agent, o, eps, rng)
             B, N = obs.bee.shape[:2]
-            claims = claim_scores(retask, obs, cfg)
+            claims = claim_scores(retask, obs, cfg.world, cfg.retask_net)
             acted = env.active.reshape(-1)
             obs, reward, term, done, _ = env.step(actions.numpy().reshape(B, N), claims)
             o2 = obs_tensors(obs)
@@ -239,13 +231,13 @@ def train(cfg: Config, run, retask, resume: bool = True) -> DDQNAgent:
             agent_steps += int(acted.sum())
             o, step = o2, step + 1
             if len(replay) >= c.learning_starts and step % c.update_every == 0:
-                losses.append(update(agent, target, opt, replay.sample(c.batch), cfg))
+                losses.append(update(agent, target, opt, replay.sample(c.batch), c))
                 n_updates += 1
                 if n_updates % c.target_update == 0:
                     target.load_state_dict(agent.state_dict())
         elapsed += time.monotonic() - t0
         episodes = min(t.episodes, (rollout + 1) * t.envs)
-        row = {"episodes": episodes, **batch_stats(env), "epsilon": round(eps, 4),
+        row = {"episodes": episodes, **score_stats(env.scores()), "epsilon": round(eps, 4),
                "loss": float(np.mean(losses)) if losses else float("nan"),
                "updates": n_updates, "agent_steps_per_s": agent_steps / (time.monotonic() - t0),
                "wall_s": round(elapsed, 1)}

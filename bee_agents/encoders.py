@@ -24,15 +24,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from bee_sim.core.world import BEE_FEATURES, FLOWER_FEATURES, Observation
+from bee_retask.attention import MHA
+from bee_sim.core import Observation
+from bee_sim.core.features import BeeFeature as Bee
+from bee_sim.core.features import FlowerFeature as Fl
 
-BEE = {n: i for i, n in enumerate(BEE_FEATURES)}
-FL = {n: i for i, n in enumerate(FLOWER_FEATURES)}
-BEE_IN = ("x", "y", "load", "terminated", "energy")          # x_bee in R^5 (Table 3)
-BEE_IDX = [BEE[n] for n in BEE_IN]
+from .config import AgentConfig
+
+BEE_IN = (Bee.X, Bee.Y, Bee.LOAD, Bee.TERMINATED, Bee.ENERGY)   # x_bee in R^5 (Table 3)
+BEE_IDX = list(BEE_IN)
 
 
 def _columns(idx: list[int]) -> list[int] | slice:
@@ -41,7 +43,7 @@ def _columns(idx: list[int]) -> list[int] | slice:
     return slice(idx[0], idx[0] + len(idx)) if idx == run else idx
 
 
-BEE_XY, FL_XY = _columns([BEE["x"], BEE["y"]]), _columns([FL["x"], FL["y"]])
+BEE_XY, FL_XY = _columns([Bee.X, Bee.Y]), _columns([Fl.X, Fl.Y])
 
 
 @dataclass
@@ -167,29 +169,7 @@ class TemporalEncoder(nn.Module):
     @staticmethod
     def flower_terms(tasks: torch.Tensor) -> torch.Tensor:
         """[u_j, w_j] per flower, as the observation carries them."""
-        return tasks[..., [FL["urgency"], FL["hard"]]]
-
-
-class MHA(nn.Module):
-    """Multi-head attention (scaled dot product), lean enough for a per-agent forward pass
-    well under a millisecond. `pad` (A, L) is True for keys to ignore."""
-
-    def __init__(self, d: int, heads: int):
-        super().__init__()
-        self.h = heads
-        self.q = nn.Linear(d, d)
-        self.kv = nn.Linear(d, 2 * d)
-        self.o = nn.Linear(d, d)
-
-    def forward(self, q: torch.Tensor, kv: torch.Tensor,
-                pad: torch.Tensor | None = None) -> torch.Tensor:
-        A, Lq, d = q.shape
-        L, h = kv.shape[1], self.h
-        Q = self.q(q).view(A, Lq, h, d // h).transpose(1, 2)
-        K, V = self.kv(kv).view(A, L, 2, h, d // h).permute(2, 0, 3, 1, 4)
-        mask = None if pad is None else ~pad[:, None, None, :]
-        out = F.scaled_dot_product_attention(Q, K, V, attn_mask=mask)
-        return self.o(out.transpose(1, 2).reshape(A, Lq, d))
+        return tasks[..., [Fl.URGENCY, Fl.HARD]]
 
 
 class AttentionPool(nn.Module):
@@ -236,13 +216,13 @@ class Encoded:
 class TaskAwareEncoder(nn.Module):
     """z_i from x_bee and the task set (sec. 4.3), with the spatial and temporal encoders."""
 
-    def __init__(self, d: int, heads: int, grid: int, enc):
+    def __init__(self, d: int, heads: int, grid: int, enc: AgentConfig):
         super().__init__()
         self.grid = grid
         self.spatial = SpatialEncoder(d, grid, enc.pos_freqs, enc.harvest_range)
         self.temporal = TemporalEncoder(d, enc.time_scale)
         self.bee_mlp = mlp(len(BEE_IN), d, d)
-        self.task_mlp = mlp(len(FLOWER_FEATURES), d, d)  # [x_flower(6); u_j; w_j; h_j]
+        self.task_mlp = mlp(len(Fl), d, d)  # [x_flower(6); u_j; w_j; h_j]
         self.pool = AttentionPool(d, heads, enc.query_dim)
         self.z_mlp = mlp(2 * d, d, d)
 
@@ -250,18 +230,18 @@ class TaskAwareEncoder(nn.Module):
         g1 = self.grid - 1
         bee_xy = o.bee[:, BEE_XY] * g1                                  # (A, 2) cells
         fl_xy = o.tasks[..., FL_XY] * g1                                # (A, K, 2)
-        live = o.task_mask & (o.tasks[..., FL["harvested"]] < 0.5)      # open tasks
+        live = o.task_mask & (o.tasks[..., Fl.HARVESTED] < 0.5)         # open tasks
         # spatial: the bee and its open flowers form one entity set
         xy = torch.cat([bee_xy[:, None], fl_xy], dim=1)
         valid = torch.cat([torch.ones_like(live[:, :1]), live], dim=1)
         d = self.spatial.pairwise_distance(xy)                          # (A, 1 + K, 1 + K)
         s = self.spatial(xy, valid, d)
         s_bee, s_fl = s[:, 0], s[:, 1:]
-        t_embed = self.temporal(o.bee[:, BEE["time"]])
+        t_embed = self.temporal(o.bee[:, Bee.TIME])
         h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
         flowers = self.task_mlp(o.tasks) + s_fl
         h_tasks = self.pool(flowers, o.task_mask)
         z = self.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))
         dist = d[:, 0, 1:]                  # the bee's row: the same elementwise sums, once
         return Encoded(z=z, h_bee=h_bee, flowers=flowers, dist=dist,
-                       in_reach=o.tasks[..., FL["in_reach"]])
+                       in_reach=o.tasks[..., Fl.IN_REACH])

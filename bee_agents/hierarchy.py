@@ -11,9 +11,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from bee_retask.attention import MHA
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
+from bee_sim.core.features import BeeFeature as Bee
 
-from .encoders import BEE, FL, MHA, Encoded, ObsTensors, constant, mlp, null_keys
+from .encoders import Encoded, ObsTensors, constant, mlp, null_keys
 
 HARVEST_ASSIGNED, GOAL_OFFLOAD, GOAL_RECHARGE, GOAL_NOTHING = 0, 1, 2, 3   # eq. 12
 GOALS = ("HARVEST_ASSIGNED", "GROOM_OFFLOAD", "GROOM_RECHARGE", "DO_NOTHING")
@@ -55,9 +57,9 @@ def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
     am = o.action_mask
     m = (am[:, None, :] & _valid_sets(am.shape[1], am.device)).any(-1)
     if resource_aware:
-        alive = o.bee[:, BEE["terminated"]] < 0.5
-        m[:, GOAL_OFFLOAD] &= (o.bee[:, BEE["load"]] > 0) & alive
-        m[:, GOAL_RECHARGE] &= (o.bee[:, BEE["energy"]] < 1) & alive
+        alive = o.bee[:, Bee.TERMINATED] < 0.5
+        m[:, GOAL_OFFLOAD] &= (o.bee[:, Bee.LOAD] > 0) & alive
+        m[:, GOAL_RECHARGE] &= (o.bee[:, Bee.ENERGY] < 1) & alive
     m[:, GOAL_NOTHING] = True
     return m
 
@@ -82,7 +84,7 @@ def greedy_actions(worker: Worker, e: Encoded, o: ObsTensors, goal: torch.Tensor
 
 def context(o: ObsTensors) -> torch.Tensor:
     """c_t = [E_t / E_max, L_t / L_max, t / T] (sec. 4.6)."""
-    return o.bee[:, [BEE["energy"], BEE["load"], BEE["time"]]]
+    return o.bee[:, [Bee.ENERGY, Bee.LOAD, Bee.TIME]]
 
 
 class Worker(nn.Module):
@@ -141,7 +143,3 @@ class Worker(nn.Module):
         q_f = (self.q_fixed(torch.cat([v, c, g], dim=-1)) if fixed      # (A, 3)
                else v.new_full((A, HARVEST), NEG))
         return torch.cat([q_f, q_h], dim=-1)                             # (A, 3 + K)
-
-
-def flower_feature(o: ObsTensors, name: str) -> torch.Tensor:
-    return o.tasks[..., FL[name]]

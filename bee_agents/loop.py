@@ -1,5 +1,6 @@
 """What both trainers share: episode seeds, evaluation against greedy, the learning-curve log
-(CSV + JSON + PNG), the progress bar, checkpoints and resume state.
+(CSV + JSON + PNG), the progress bar, checkpoints and resume state. A trainer (ddqn.py, pg.py)
+builds on this module; nothing here knows either algorithm.
 
 An *episode* is one scenario played to its horizon by all `env.bees` bees (Table 5's
 "300 episodes" = 300 distinct training scenarios). The trainer plays `training.envs` of them
@@ -18,58 +19,54 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image, ImageDraw
+from torch import nn
 
+from bee_retask.net import RetaskNet
 from bee_sim.config import Config
-from bee_sim.policies import make_policy
-from bee_sim.vector_env import VectorBeeEnv
+from bee_sim.core import World, generate, play
+from bee_sim.core.score import Score
+from bee_sim.policies import Policy, make_policy
+from bee_sim.schema import ConfigError
 
-from .policy import LearnedPolicy, save_checkpoint
+from .acting import LearnedPolicy
+from .checkpoint import save_checkpoint
+from .config import LearnerConfig, from_record
 
-SEED_STRIDE = 1_000_003
 
-
-def episode_seeds(cfg: Config, rollout: int) -> list[int]:
+def episode_seeds(cfg: LearnerConfig, rollout: int) -> list[int]:
     """Scenario seeds of batched rollout `rollout`: distinct per episode, per training seed."""
     t = cfg.training
     first = rollout * t.envs
-    n = min(t.envs, t.episodes - first)
-    return [t.seed * SEED_STRIDE + first + i for i in range(n)]
+    return t.episode_seeds(first, min(t.envs, t.episodes - first))
 
 
-def n_rollouts(cfg: Config) -> int:
+def n_rollouts(cfg: LearnerConfig) -> int:
     return math.ceil(cfg.training.episodes / cfg.training.envs)
 
 
-def rollout_config(cfg: Config, rollout: int) -> Config:
-    """The config of batched rollout `rollout`: its horizon is the next of
+def rollout_config(cfg: LearnerConfig, rollout: int) -> Config:
+    """The world of batched rollout `rollout`: its horizon is the next of
     `training.horizons`, so one network learns to act at short and long T."""
     hs = cfg.training.horizons
-    return cfg.replace(**{"env.horizon": int(hs[rollout % len(hs)])})
+    return cfg.world.replace(**{"env.horizon": int(hs[rollout % len(hs)])})
 
 
-def total_steps(cfg: Config) -> int:
+def total_steps(cfg: LearnerConfig) -> int:
     """Batched env steps over the whole training (the length of the epsilon schedule)."""
     return sum(rollout_config(cfg, r).env.horizon for r in range(n_rollouts(cfg)))
 
 
-def evaluate(cfg: Config, policy, seeds) -> dict:
-    """Mean pollen, HD% and team reward of `policy` on `seeds` (one batched rollout)."""
-    env = VectorBeeEnv(cfg)
-    obs = env.reset(seeds)
+def evaluate(world: Config, policy: Policy, seeds) -> dict:
+    """Mean pollen, HD% and team reward of `policy` on `seeds`, played together."""
+    batch = World(world, [generate(world, int(s)) for s in seeds])
     policy.reset(0)
-    done = False
-    while not done:
-        a, c = policy.act(obs)
-        obs, _, _, done, _ = env.step(a, c)
-    sc = env.scores()
-    hard = sum(s.hard_total for s in sc)
-    return {"pollen": float(np.mean([s.pollen for s in sc])),
-            "hd": 100.0 * sum(s.hard_in_window for s in sc) / max(hard, 1),
-            "reward": float(np.mean([s.reward for s in sc]))}
+    play(batch, policy)
+    return score_stats([batch.score(i) for i in range(batch.B)])
 
 
-def batch_stats(env: VectorBeeEnv) -> dict:
-    sc = env.scores()
+def score_stats(sc: list[Score]) -> dict:
+    """Mean pollen, HD% (over all hard flowers) and mean team reward of some episodes."""
     hard = sum(s.hard_total for s in sc)
     return {"pollen": float(np.mean([s.pollen for s in sc])),
             "hd": 100.0 * sum(s.hard_in_window for s in sc) / max(hard, 1),
@@ -102,15 +99,14 @@ class Progress:
 class Run:
     """A training run's directory: log.csv, log.json, curve.png, resume.pt, last.pt, <algo>.pt."""
 
-    def __init__(self, cfg: Config, algo: str, run_dir: str | Path, quiet: bool = False,
+    def __init__(self, cfg: LearnerConfig, algo: str, run_dir: str | Path, quiet: bool = False,
                  command: str = ""):
         self.cfg, self.algo, self.dir = cfg, algo, Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.rows: list[dict] = []
         self.quiet, self.command = quiet, command
         self._greedy = None
-        t = cfg.training
-        self.eval_seeds = list(range(t.eval_seed, t.eval_seed + t.eval_scenarios))
+        self.eval_seeds = cfg.training.validation_seeds()
 
     # ------------------------------------------------------------------ log
     def log(self, row: dict) -> None:
@@ -126,18 +122,19 @@ class Run:
             {"algo": self.algo, "command": self.command, "rows": self.rows}, indent=1))
         plot_curve(self.rows, self.dir / "curve.png", self.algo)
 
-    def evaluate(self, agent, retask) -> dict:
+    def evaluate(self, agent: nn.Module, retask: RetaskNet) -> dict:
+        world = self.cfg.world
         if self._greedy is None:
-            self._greedy = evaluate(self.cfg, make_policy("greedy", self.cfg), self.eval_seeds)
+            self._greedy = evaluate(world, make_policy("greedy", world), self.eval_seeds)
         was = agent.training
         agent.eval()
-        learned = evaluate(self.cfg, LearnedPolicy(self.cfg, self.algo, agent, retask),
+        learned = evaluate(world, LearnedPolicy(self.cfg, self.algo, agent, retask),
                            self.eval_seeds)
         agent.train(was)
         return {"eval_pollen": learned["pollen"], "eval_hd": learned["hd"],
                 "greedy_pollen": self._greedy["pollen"], "greedy_hd": self._greedy["hd"]}
 
-    def checkpoint(self, agent, retask, row: dict, meta: dict) -> None:
+    def checkpoint(self, agent: nn.Module, retask: RetaskNet, row: dict, meta: dict) -> None:
         """Evaluate against greedy into `row`, write last.pt, and write <algo>.pt when this
         is the policy to keep: the best validation pollen so far (`training.keep: best`; Q
         and policy-gradient learners swing between evaluations) or simply the latest."""
@@ -150,7 +147,8 @@ class Run:
             self.save_policy(agent, retask, meta)
 
     # ------------------------------------------------------------------ files
-    def save_policy(self, agent, retask, meta: dict, path: Path | None = None) -> Path:
+    def save_policy(self, agent: nn.Module, retask: RetaskNet, meta: dict,
+                    path: Path | None = None) -> Path:
         meta = dict(meta, command=self.command, seed=self.cfg.training.seed)
         return save_checkpoint(path or self.dir / f"{self.algo}.pt", self.algo, self.cfg,
                                agent, retask, meta)
@@ -166,17 +164,23 @@ class Run:
         if not path.is_file():
             return None
         state = torch.load(path, map_location="cpu", weights_only=False)
-        if state.get("algo") != self.algo or state.get("config") != self.cfg.to_dict():
+        if state.get("algo") != self.algo or not self._same_config(state.get("config"), path):
             raise ValueError(f"{path}: was written by another algorithm or config; "
                              f"use a new --out directory")
         self.rows = list(state["rows"])
         return state
 
+    def _same_config(self, record, path: Path) -> bool:
+        """Whether a resume state's config record (of this version or an older) is this run's."""
+        try:
+            return from_record(record, str(path)) == self.cfg
+        except ConfigError:
+            return False
+
 
 def plot_curve(rows: list[dict], path: Path, algo: str) -> None:
     """A small PNG learning curve (pillow only): training pollen per rollout, evaluation
     pollen, and the greedy reference line."""
-    from PIL import Image, ImageDraw
     W, H, m = 640, 360, 48
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
@@ -193,10 +197,10 @@ def plot_curve(rows: list[dict], path: Path, algo: str) -> None:
     if not xs or not ys:
         img.save(path)
         return
-    x0, x1 = 0, max(max(xs), 1)
-    y0, y1 = min(0.0, min(ys)), max(ys) * 1.05 + 1e-9
-    sx = lambda x: m + (W - 2 * m) * (x - x0) / (x1 - x0)  # noqa: E731
-    sy = lambda y: H - m - (H - 2 * m) * (y - y0) / (y1 - y0)  # noqa: E731
+    x0, x1 = 0, max(*xs, 1)
+    y0, y1 = min(0.0, *ys), max(ys) * 1.05 + 1e-9
+    sx = lambda x: m + (W - 2 * m) * (x - x0) / (x1 - x0)
+    sy = lambda y: H - m - (H - 2 * m) * (y - y0) / (y1 - y0)
     d.rectangle([m, m, W - m, H - m], outline="black")
     for frac in (0, 0.5, 1):
         y = y0 + frac * (y1 - y0)
@@ -204,7 +208,7 @@ def plot_curve(rows: list[dict], path: Path, algo: str) -> None:
     d.text((W - m - 40, H - m + 8), f"{x1} ep", fill="black")
     d.text((m, 12), f"{algo}: pollen per scenario vs training episodes", fill="black")
     for i, (name, (sxs, sys_, col)) in enumerate(series.items()):
-        pts = [(sx(x), sy(y)) for x, y in zip(sxs, sys_)]
+        pts = [(sx(x), sy(y)) for x, y in zip(sxs, sys_, strict=True)]
         if len(pts) > 1:
             d.line(pts, fill=col, width=2)
         for p in pts:

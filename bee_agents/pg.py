@@ -21,26 +21,27 @@ import numpy as np
 import torch
 from torch import nn
 
-from bee_sim.config import Config
+from bee_retask.features import pair_features
+from bee_retask.net import RetaskNet
 from bee_sim.vector_env import VectorBeeEnv
 
+from .config import LearnerConfig, PGConfig
 from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
-from .sampling import gumbel_max
 from .hierarchy import N_GOALS, Worker, goal_mask, greedy_actions, masked, worker_mask
-
+from .loop import Progress, Run, episode_seeds, n_rollouts, rollout_config, score_stats
+from .sampling import gumbel_max
 
 # ---------------------------------------------------------------------------- 1. network
 
 class PGAgent(nn.Module):
-    def __init__(self, cfg: Config):
+    def __init__(self, c: PGConfig, grid: int):
         super().__init__()
-        c = cfg.pg
         d = c.embed_dim
         self.resource_mask = c.resource_goal_mask
-        self.encoder = TaskAwareEncoder(d, c.heads, cfg.env.grid, c)
+        self.encoder = TaskAwareEncoder(d, c.heads, grid, c)
         self.goal_head = mlp(d, d, N_GOALS)
         self.value_head = mlp(d, d, 1)
-        self.worker = Worker(d, c.heads, c.distance_shaping, cfg.env.grid)
+        self.worker = Worker(d, c.heads, c.distance_shaping, grid)
 
     def heads(self, o: ObsTensors, value: bool = True):
         """-> (encoded, masked goal logits, V(s) or None without `value`)."""
@@ -75,11 +76,10 @@ def log_softmax_masked(logits: torch.Tensor) -> torch.Tensor:
 # ---------------------------------------------------------------------------- 2. rollout
 
 @torch.no_grad()
-def rollout(agent: PGAgent, retask, env: VectorBeeEnv, seeds, cfg: Config,
-            gen: torch.Generator):
+def rollout(agent: PGAgent, retask: RetaskNet, env: VectorBeeEnv, seeds, cfg: LearnerConfig,
+            gen: torch.Generator) -> list[dict]:
     """Play one batch of episodes to the horizon. -> list of per-step records."""
-    from bee_retask.features import pair_features
-    th = cfg.retask.adopt_threshold
+    th = cfg.world.retask.adopt_threshold
     obs = env.reset(seeds)
     steps, done = [], False
     while not done:
@@ -90,7 +90,7 @@ def rollout(agent: PGAgent, retask, env: VectorBeeEnv, seeds, cfg: Config,
         actions = sample_masked(agent.worker_logits(e, o, goals), gen)
         claims, pairs = None, None
         if obs.orphan_mask.any():
-            feats, elig = pair_features(obs, cfg)
+            feats, elig = pair_features(obs, cfg.world, cfg.retask_net)
             claims = np.zeros(elig.shape)
             if elig.any():
                 x = torch.from_numpy(feats[elig])
@@ -120,9 +120,9 @@ def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
 
 # ---------------------------------------------------------------------------- 3. update
 
-def update(agent, retask, opt, chunk, returns: torch.Tensor, cfg: Config) -> dict:
-    c = cfg.pg
-    cat = lambda f: torch.cat([s[f] for s in chunk])  # noqa: E731
+def update(agent: PGAgent, retask: RetaskNet, opt: torch.optim.Optimizer, chunk: list[dict],
+           returns: torch.Tensor, c: PGConfig) -> dict:
+    cat = lambda f: torch.cat([s[f] for s in chunk])
     o = ObsTensors(*(torch.cat([getattr(s["o"], k) for s in chunk])
                      for k in ("bee", "tasks", "task_mask", "action_mask")))
     keep = cat("acted")
@@ -170,12 +170,11 @@ def update(agent, retask, opt, chunk, returns: torch.Tensor, cfg: Config) -> dic
 
 # ---------------------------------------------------------------------------- 4. training
 
-def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
-    from .loop import Progress, batch_stats, episode_seeds, n_rollouts, rollout_config
-
+def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) -> PGAgent:
+    """Train on cfg.training.episodes scenarios, fine-tuning `retask` (eq. 18)."""
     c, t = cfg.pg, cfg.training
     torch.manual_seed(t.seed)
-    agent = PGAgent(cfg)
+    agent = PGAgent(c, cfg.world.env.grid)
     params = list(agent.parameters()) + (list(retask.parameters()) if c.retask_coef > 0 else [])
     opt = torch.optim.Adam(params, lr=c.lr)
     gen = torch.Generator().manual_seed(t.seed)
@@ -197,7 +196,7 @@ def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
         agent.eval()
         retask.eval()
         steps = rollout(agent, retask, env, seeds, cfg, gen)
-        stats = batch_stats(env)
+        stats = score_stats(env.scores())
         agent.train()
         retask.train()
         returns = discounted_returns(torch.stack([s["reward"] for s in steps]), c.gamma)
@@ -205,7 +204,7 @@ def train(cfg: Config, run, retask, resume: bool = True) -> PGAgent:
         for i in range(0, len(steps), c.update_interval):
             chunk = steps[i:i + c.update_interval]
             logs.append(update(agent, retask, opt, chunk,
-                               returns[i:i + c.update_interval].reshape(-1), cfg))
+                               returns[i:i + c.update_interval].reshape(-1), c))
             n_updates += 1
         elapsed += time.monotonic() - t0
         agent_steps = int(sum(s["acted"].sum() for s in steps))

@@ -1,313 +1,70 @@
-"""The learned policies behind the shared `Policy` interface, and their checkpoints.
-
-`LearnedPolicy.act(obs)` maps any (B, N) batch of local observations to actions and claim
-scores, deterministically for a given `reset(seed)`. DDQN takes the coordinator's and the
-worker's argmax over their masks; PG samples its two masked distributions (`pg.act`) with
-noise keyed by (seed, the bee's row, the step) (`sampling.py`). The claim score is the
-retasking network's p_adopt. Each bee's row is computed from its own slice only, so one bee
-in its own ROS 2 process acts exactly as it does in the batched evaluator.
-
-A checkpoint is a `torch.save`d dict: format tag and version, the algorithm, the whole config
-it was trained with (the network is rebuilt from that config), the policy weights, the
-retasking network's weights and a `meta` record (episodes, seed, command). Loading a missing
-or mismatched file raises a one-line `CheckpointError`.
+"""The learned policies as bee_sim policies: `make_ddqn` and `make_pg` are the factories that
+`bee_sim.policies.make_policy("ddqn" | "pg", cfg, seed, checkpoint)` finds through the
+`bee_sim.policies` entry points (setup.py). Each loads a checkpoint (checkpoint.py), rebuilds
+its networks, and acts through LearnedPolicy (acting.py), traced and warmed.
 """
 
 from __future__ import annotations
 
-import warnings
-from dataclasses import fields
+import dataclasses
+import os
 from pathlib import Path
+from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
-from bee_sim.config import Config, from_dict, from_record
-from bee_sim.core.world import BEE_FEATURES, FLOWER_FEATURES, Observation
+from bee_retask.net import RetaskNet
+from bee_retask.net import build as build_retask
+from bee_sim.config import Config
 
-from .encoders import Encoded, ObsTensors, obs_tensors
-from .hierarchy import greedy_actions, worker_blocks
+from .acting import LearnedPolicy
+from .algos import build_agent
+from .checkpoint import check_compatible, mismatch, read_checkpoint
+from .config import LearnerConfig, default_checkpoint
 
-FORMAT = "bee_agents.checkpoint"
-VERSION = 1
-ALGOS = ("ddqn", "pg")
-CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used, phrased as one line."""
+__all__ = ["load_checkpoint", "make_ddqn", "make_learned", "make_pg"]
 
 
-def default_checkpoint(algo: str) -> Path:
-    """checkpoints/<algo>.pt in the checkout (the symlink install shares it), else the
-    installed share/bee_sim/checkpoints."""
-    import os
-    import sys
-    candidates = [CHECKPOINT_DIR / f"{algo}.pt",
-                  Path(sys.prefix) / "share" / "bee_sim" / "checkpoints" / f"{algo}.pt"]
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / "share" / "bee_sim" / "checkpoints" / f"{algo}.pt")
-    for c in candidates:
-        if c.is_file():
-            return c
-    return candidates[0]
-
-
-def build_agent(algo: str, cfg: Config) -> torch.nn.Module:
-    if algo == "ddqn":
-        from .ddqn import DDQNAgent
-        return DDQNAgent(cfg)
-    if algo == "pg":
-        from .pg import PGAgent
-        return PGAgent(cfg)
-    raise CheckpointError(f"unknown algorithm {algo!r}: expected one of {', '.join(ALGOS)}")
-
-
-def save_checkpoint(path: str | Path, algo: str, cfg: Config, agent: torch.nn.Module,
-                    retask: torch.nn.Module, meta: dict) -> Path:
-    dtype = getattr(torch, cfg.training.save_dtype)
-    cast = lambda sd: {k: (v.to(dtype) if v.is_floating_point() else v)  # noqa: E731
-                       for k, v in sd.items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"format": FORMAT, "version": VERSION, "algo": algo, "config": cfg.to_dict(),
-                "model": cast(agent.state_dict()), "retask": cast(retask.state_dict()),
-                "meta": meta}, tmp)
-    tmp.replace(path)
-    return path
-
-
-def load_checkpoint(path: str | Path, algo: str | None = None):
-    """-> (algo, train_cfg, agent, retask, meta); raises CheckpointError."""
-    from bee_retask.net import build as build_retask
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path}: not found (train one with "
-                              f"`bee-sim train --algo {algo or 'ddqn'}`)")
+def load_checkpoint(path: str | os.PathLike, algo: str | None = None
+                    ) -> tuple[str, LearnerConfig, nn.Module, RetaskNet, dict[str, Any]]:
+    """-> (algo, the config it was trained with, agent, retasking net, meta), both networks
+    in eval mode; raises CheckpointError."""
+    ck = read_checkpoint(path, algo)
     try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is one line
-        raise CheckpointError(f"checkpoint {path}: unreadable ({type(exc).__name__})") from None
-    if not isinstance(ck, dict) or ck.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {path}: not a bee_agents checkpoint")
-    if ck.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint {path}: version {ck.get('version')}, this code "
-                              f"reads version {VERSION}")
-    if algo is not None and ck["algo"] != algo:
-        raise CheckpointError(f"checkpoint {path}: holds a {ck['algo']} policy, not {algo}")
-    try:
-        tcfg = from_record(ck["config"], f"{path}:config")
-        agent = build_agent(ck["algo"], tcfg)
-        agent.load_state_dict({k: v.float() if v.is_floating_point() else v
-                               for k, v in ck["model"].items()})
-        retask = build_retask(tcfg)
-        retask.load_state_dict({k: v.float() for k, v in ck["retask"].items()})
+        agent = build_agent(ck.algo, ck.cfg)
+        agent.load_state_dict(ck.model)
+        retask = build_retask(ck.cfg.retask_net)
+        retask.load_state_dict(ck.retask)
     except (ValueError, RuntimeError, KeyError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"checkpoint {path}: does not match this code ({first})") from None
+        raise mismatch(ck.path, exc) from None
     agent.eval()
     retask.eval()
-    return ck["algo"], tcfg, agent, retask, ck.get("meta", {})
-
-
-def check_compatible(path, tcfg: Config, cfg: Config) -> None:
-    """The world a checkpoint can act in: same grid and task-slot count it was trained on."""
-    for key in ("grid", "max_tasks"):
-        a, b = getattr(tcfg.env, key), getattr(cfg.env, key)
-        if a != b:
-            raise CheckpointError(f"checkpoint {path}: trained with env.{key}={a}, "
-                                  f"this run has env.{key}={b}")
-
-
-# ---------------------------------------------------------------------------- traced acting
-# The acting fast path: the same module code, run through torch.jit.trace so that its ~300
-# small ops go from aten kernel to aten kernel without the Python interpreter in between.
-# A trace replays the aten calls eager mode made (no JIT passes are run on the graphs), and
-# is compared bit for bit with the eager call before it is used for a new input signature.
-
-class _GoalStage(nn.Module):
-    """agent.greedy_goals as a module of tensors: obs -> (*Encoded, goals)."""
-
-    def __init__(self, agent: nn.Module):
-        super().__init__()
-        self.agent = agent
-
-    def forward(self, *obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        e, goals = self.agent.greedy_goals(ObsTensors(*obs))
-        return (*(getattr(e, f.name) for f in fields(Encoded)), goals)
-
-
-class _ActionStage(nn.Module):
-    """greedy_actions for one choice of worker score blocks: (*obs, *Encoded, goals) ->
-    actions."""
-
-    def __init__(self, worker: nn.Module, blocks: tuple[bool, bool]):
-        super().__init__()
-        self.worker, self.blocks = worker, blocks
-
-    def forward(self, *x: torch.Tensor) -> torch.Tensor:
-        n = len(fields(ObsTensors))
-        o, e = ObsTensors(*x[:n]), Encoded(*x[n:-1])
-        return greedy_actions(self.worker, e, o, x[-1], self.blocks)
-
-
-class _PAdopt(nn.Module):
-    def __init__(self, net: nn.Module):
-        super().__init__()
-        self.net = net
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net.p_adopt(x)
-
-
-class TraceCache:
-    """One torch.jit.trace per kind of call, used for an input signature (shapes, dtypes)
-    only once it has reproduced the eager module's outputs bit for bit on such an input (the
-    first call of each signature runs eagerly and checks). A kind whose tracing fails, and a
-    signature whose check fails, run eagerly. The modules traced here have no branches on
-    tensor values, so what one input of a signature shows holds for all of them. Traces
-    share the modules' parameter tensors (in-place updates reach them)."""
-
-    def __init__(self):
-        self.traces, self.checked = {}, {}
-
-    def __call__(self, kind, sig, make, args: tuple):
-        if kind not in self.traces:
-            module = make()
-            self.traces[kind] = (module, _trace(module, args))
-        eager, traced = self.traces[kind]
-        ok = self.checked.get((kind, sig))
-        with torch.jit.optimized_execution(False):   # the graphs as traced: no JIT passes
-            if ok is None:
-                want = eager(*args)
-                self.checked[(kind, sig)] = traced is not None and _reproduces(traced, args, want)
-                return want
-            return traced(*args) if ok else eager(*args)
-
-
-def _trace(module: nn.Module, args: tuple):
-    """torch.jit.trace(module, args), or None where it fails (or TorchScript is missing)."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return torch.jit.trace(module, args, check_trace=False)
-    except Exception:  # noqa: BLE001 - any failure: no trace, the eager module
-        return None
-
-
-def _reproduces(traced, args: tuple, want) -> bool:
-    try:
-        got = traced(*args)
-    except Exception:  # noqa: BLE001 - a trace that cannot take these shapes
-        return False
-    got, want = ((x if isinstance(x, tuple) else (x,)) for x in (got, want))
-    return len(got) == len(want) and all(torch.equal(a, b) for a, b in zip(got, want))
-
-
-class TracedGreedy:
-    """agent.greedy(o) through traced stages: the coordinator, then the worker (one trace
-    per worker_blocks)."""
-
-    def __init__(self, agent: nn.Module, cache: TraceCache | None = None):
-        self.agent, self.cache = agent, cache or TraceCache()
-
-    def __call__(self, o: ObsTensors, blocks: tuple[bool, bool] | None = None):
-        """-> (goals, actions); `blocks` forces the worker stage's (for warm-up)."""
-        obs = tuple(getattr(o, f.name) for f in fields(ObsTensors))
-        sig = tuple((a.shape, a.dtype) for a in obs)
-        out = self.cache("goals", sig, lambda: _GoalStage(self.agent), obs)
-        blocks = blocks or worker_blocks(out[-1])
-        actions = self.cache(("actions", blocks), sig,
-                             lambda: _ActionStage(self.agent.worker, blocks), obs + out)
-        return out[-1], actions
-
-
-class TracedRetask:
-    """The retasking network's p_adopt through its trace."""
-
-    def __init__(self, net: nn.Module, cache: TraceCache | None = None):
-        self.net, self.cache = net, cache or TraceCache()
-
-    def p_adopt(self, x: torch.Tensor) -> torch.Tensor:
-        return self.cache("p_adopt", (x.shape, x.dtype), lambda: _PAdopt(self.net), (x,))
-
-
-def _warm(greedy: TracedGreedy | None, retask: TracedRetask, cfg: Config, seed: int = 0) -> None:
-    """Trace and check, on random inputs, all that one bee's (1, 1) slice can need, so that
-    no decision waits for a trace or a check: the coordinator and both worker blocks (unless
-    `greedy` is None), p_adopt for 1..max_orphans pairs."""
-    from bee_retask.features import DIM
-    g = torch.Generator().manual_seed(seed)
-    K = cfg.env.max_tasks
-    o = ObsTensors(bee=torch.rand(1, len(BEE_FEATURES), generator=g),
-                   tasks=torch.rand(1, K, len(FLOWER_FEATURES), generator=g),
-                   task_mask=torch.rand(1, K, generator=g) < 0.5,
-                   action_mask=torch.ones(1, 3 + K, dtype=torch.bool))
-    with torch.inference_mode():
-        for blocks in ((True, False), (False, True)) if greedy is not None else ():
-            greedy(o, blocks)
-        for n in range(1, cfg.env.max_orphans + 1):
-            retask.p_adopt(torch.rand(n, DIM, generator=g))
-
-
-class LearnedPolicy:
-    """A trained DDQN or PG agent with its retasking network, behind the Policy protocol.
-    With `traced` (make_learned's loaded policies), both networks run through their traces,
-    warmed for one bee's slice: the same actions and claim scores, sooner."""
-
-    def __init__(self, cfg: Config, algo: str, agent, retask, threads: int | None = None,
-                 traced: bool = False):
-        self.cfg, self.name, self.agent, self.retask = cfg, algo, agent, retask
-        self.sampled = algo == "pg" and cfg.pg.act == "sample"   # no argmax path to trace
-        self.seed = 0
-        self.greedy, self.claim_net = agent.greedy, retask
-        if traced:
-            cache = TraceCache()
-            self.claim_net = TracedRetask(retask, cache)
-            if not self.sampled:
-                self.greedy = TracedGreedy(agent, cache)
-            _warm(None if self.sampled else self.greedy, self.claim_net, cfg)
-        if threads is not None:
-            torch.set_num_threads(threads)
-
-    def reset(self, seed: int | None = None) -> None:
-        self.seed = 0 if seed is None else int(seed)
-
-    @torch.inference_mode()
-    def act(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
-        from bee_retask.net import claim_scores
-        B, N = obs.bee.shape[:2]
-        o = obs_tensors(obs)
-        actions = self._sample(o, obs) if self.sampled else self.greedy(o)[1]
-        claims = claim_scores(self.claim_net, obs, self.cfg)
-        return actions.numpy().reshape(B, N).astype(np.int64), claims
-
-    def _sample(self, o: ObsTensors, obs: Observation) -> torch.Tensor:
-        """A PG's goal, then its action under that goal, each drawn from its masked
-        distribution with noise keyed by (seed, the bee's row, the step): identical for a bee
-        in its own process and in the batched evaluator."""
-        from .sampling import GOAL_STAGE, WORKER_STAGE, sample
-        bee = obs.bee.reshape(-1, obs.bee.shape[-1])
-        row = np.rint(bee[:, BEE_FEATURES.index("y")] * (self.cfg.env.grid - 1)).astype(np.int64)
-        step = np.rint(bee[:, BEE_FEATURES.index("time")] * self.cfg.env.horizon).astype(np.int64)
-        e, g_logits, _ = self.agent.heads(o, value=False)
-        goals = sample(g_logits, self.seed, row, step, GOAL_STAGE)
-        return sample(self.agent.worker_logits(e, o, goals), self.seed, row, step, WORKER_STAGE)
+    return ck.algo, ck.cfg, agent, retask, ck.meta
 
 
 def make_learned(algo: str, cfg: Config, seed: int | None = 0,
-                 checkpoint: str | None = None) -> LearnedPolicy:
-    """The factory behind make_policy("ddqn" | "pg", cfg, seed, checkpoint=...)."""
+                 checkpoint: str | os.PathLike | None = None) -> LearnedPolicy:
+    """A trained `algo` policy acting in the world `cfg`, from `checkpoint` (default
+    checkpoints/<algo>.pt): the checkpoint's learner settings (its retask_net pair features,
+    pg.act) with the run's world."""
     path = Path(checkpoint) if checkpoint else default_checkpoint(algo)
-    got, tcfg, agent, retask, _ = load_checkpoint(path, algo)
-    check_compatible(path, tcfg, cfg)
-    tree = cfg.to_dict()
-    tree["retask_net"] = tcfg.to_dict()["retask_net"]  # the pair features it was trained on
-    cfg = from_dict(tree, cfg.source)
+    got, trained, agent, retask, _ = load_checkpoint(path, algo)
+    check_compatible(path, trained.world, cfg)
     torch.set_num_threads(1)  # one agent's forward pass is small; threads only add latency
-    policy = LearnedPolicy(cfg, got, agent, retask, traced=True)
+    policy = LearnedPolicy(dataclasses.replace(trained, world=cfg), got, agent, retask,
+                           traced=True)
     policy.reset(seed)
     return policy
+
+
+def make_ddqn(cfg: Config, seed: int | None = 0,
+              checkpoint: str | os.PathLike | None = None) -> LearnedPolicy:
+    """The `ddqn` entry point of bee_sim.policies."""
+    return make_learned("ddqn", cfg, seed, checkpoint)
+
+
+def make_pg(cfg: Config, seed: int | None = 0,
+            checkpoint: str | os.PathLike | None = None) -> LearnedPolicy:
+    """The `pg` entry point of bee_sim.policies."""
+    return make_learned("pg", cfg, seed, checkpoint)

@@ -14,25 +14,30 @@ import shlex
 import shutil
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
 
-from bee_sim.config import Config
+from bee_retask.net import RetaskNet
+from bee_retask.net import build as build_retask
+from bee_retask.train import train_retask
+
+from .algos import REGISTRY
+from .config import ALGOS, LearnerConfig
+from .loop import Run
 
 
-def retask_for(cfg: Config, run_dir: Path, log):
+def retask_for(cfg: LearnerConfig, run_dir: Path, log: Callable[[str], None]) -> RetaskNet:
     """The run's retasking net: run_dir/retask.pt, trained (counterfactual labels) if absent."""
-    from bee_retask.net import build
-    from bee_retask.train import train_retask
     path = run_dir / "retask.pt"
-    net = build(cfg)
+    net = build_retask(cfg.retask_net)
     if path.is_file():
         net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True)["model"])
         net.eval()
         return net
     t0 = time.monotonic()
-    net, report = train_retask(cfg, log=log)
+    net, report = train_retask(cfg.world, cfg.retask_net, cfg.training.seed, log=log)
     report["wall_s"] = round(time.monotonic() - t0, 1)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.save({"model": net.state_dict(), "report": report}, path)
@@ -40,9 +45,13 @@ def retask_for(cfg: Config, run_dir: Path, log):
     return net
 
 
-def run_training(algo: str, cfg: Config, out: str | Path | None = None, resume: bool = True,
-                 quiet: bool = False, save: str | None = None, argv=None) -> Path | None:
-    from .loop import Run
+def run_training(algo: str, cfg: LearnerConfig, out: str | Path | None = None,
+                 resume: bool = True, quiet: bool = False, save: str | None = None,
+                 argv: Sequence[str] | None = None) -> Path:
+    """Train `algo` (ddqn, pg, or only the retasking net: retask) in `out`. -> the kept
+    checkpoint (for retask, the net's file)."""
+    if algo != "retask" and algo not in REGISTRY:
+        raise ValueError(f"--algo {algo}: expected {', '.join(ALGOS)} or retask")
     torch.set_num_threads(cfg.training.threads)
     run_dir = Path(out or f"runs/{algo}")
     command = "bee-sim " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
@@ -54,13 +63,7 @@ def run_training(algo: str, cfg: Config, out: str | Path | None = None, resume: 
     if not resume:
         (run_dir / "resume.pt").unlink(missing_ok=True)
     t0 = time.monotonic()
-    if algo == "ddqn":
-        from .ddqn import train
-    elif algo == "pg":
-        from .pg import train
-    else:
-        raise ValueError(f"--algo {algo}: expected ddqn, pg or retask")
-    train(cfg, run, retask, resume=resume)   # the last rollout always evaluates and checkpoints
+    REGISTRY[algo].train(cfg, run, retask, resume)  # the last rollout evaluates and checkpoints
     final = run.dir / f"{algo}.pt"
     kept = [r["episodes"] for r in run.rows if r.get("kept")]
     log(f"{algo}: {time.monotonic() - t0:.0f} s in this call; kept the evaluation after "

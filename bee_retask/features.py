@@ -18,12 +18,14 @@ from __future__ import annotations
 import numpy as np
 
 from bee_sim.config import Config
+from bee_sim.core import Observation
+from bee_sim.core.features import BeeFeature as Bee
+from bee_sim.core.features import FlowerFeature as Fl
 from bee_sim.core.reach import column_gap, steps_until_reach
-from bee_sim.core.world import BEE_FEATURES, FLOWER_FEATURES, Observation
 
-_B = {n: i for i, n in enumerate(BEE_FEATURES)}
-_F = {n: i for i, n in enumerate(FLOWER_FEATURES)}
-BEE_DIM, FLOWER_DIM, PATH_DIM, CONTEXT_DIM = len(BEE_FEATURES), len(FLOWER_FEATURES), 3, 4
+from .config import RetaskNetConfig
+
+BEE_DIM, FLOWER_DIM, PATH_DIM, CONTEXT_DIM = len(Bee), len(Fl), 3, 4
 DIM = BEE_DIM + FLOWER_DIM + PATH_DIM + CONTEXT_DIM
 SLICES = {"bee": slice(0, BEE_DIM),
           "flower": slice(BEE_DIM, BEE_DIM + FLOWER_DIM),
@@ -31,18 +33,18 @@ SLICES = {"bee": slice(0, BEE_DIM),
           "context": slice(BEE_DIM + FLOWER_DIM + PATH_DIM, DIM)}
 
 
-def pair_features(obs: Observation, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+def pair_features(obs: Observation, world: Config,
+                  rc: RetaskNetConfig) -> tuple[np.ndarray, np.ndarray]:
     """-> features (B, N, O, DIM) float32, eligible (B, N, O) bool."""
-    rc = cfg.retask_net
-    g = cfg.env.grid
+    g = world.env.grid
     g1 = g - 1
     bee, orph, tasks = obs.bee, obs.orphans, obs.tasks
     B, N, O, _ = orph.shape
     K = tasks.shape[2]
-    row = np.rint(bee[..., _B["y"]] * g1).astype(np.int64)[..., None]
-    col = np.rint(bee[..., _B["x"]] * g1).astype(np.int64)[..., None]
-    f_row = np.rint(orph[..., _F["y"]] * g1).astype(np.int64)
-    f_col = np.rint(orph[..., _F["x"]] * g1).astype(np.int64)
+    row = np.rint(bee[..., Bee.Y] * g1).astype(np.int64)[..., None]
+    col = np.rint(bee[..., Bee.X] * g1).astype(np.int64)[..., None]
+    f_row = np.rint(orph[..., Fl.Y] * g1).astype(np.int64)
+    f_col = np.rint(orph[..., Fl.X] * g1).astype(np.int64)
     d = column_gap(col, f_col, g) + np.abs(row - f_row)
     ahead = (f_col - col) % g
     theta = np.arctan2(np.abs(f_row - row), ahead) / (np.pi / 2)
@@ -51,14 +53,14 @@ def pair_features(obs: Observation, cfg: Config) -> tuple[np.ndarray, np.ndarray
     s_path = np.exp(-detour / rc.path_scale)
     path = np.stack([d / g, theta, s_path], axis=-1)
 
-    open_ = (obs.task_mask > 0) & (tasks[..., _F["harvested"]] < 0.5)
+    open_ = (obs.task_mask > 0) & (tasks[..., Fl.HARVESTED] < 0.5)
     n_open = open_.sum(-1)
-    u = np.where(open_, tasks[..., _F["urgency"]], 0.0)
+    u = np.where(open_, tasks[..., Fl.URGENCY], 0.0)
     u_bar = u.sum(-1) / np.maximum(n_open, 1)
-    n_urgent = (open_ & (tasks[..., _F["urgency"]] >= rc.urgent_above)).sum(-1)
-    n_high = (open_ & (tasks[..., _F["priority"]] >= max(cfg.flowers.priorities))).sum(-1)
+    n_urgent = (open_ & (tasks[..., Fl.URGENCY] >= rc.urgent_above)).sum(-1)
+    n_high = (open_ & (tasks[..., Fl.PRIORITY] >= max(world.flowers.priorities))).sum(-1)
     w = n_open + 0.5 * n_urgent + 0.3 * n_high
-    cap = 1.0 - bee[..., _B["load"]]
+    cap = 1.0 - bee[..., Bee.LOAD]
     ctx = np.stack([n_open / K, u_bar, w / K, cap], axis=-1)
 
     feats = np.concatenate([np.broadcast_to(bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
@@ -68,6 +70,6 @@ def pair_features(obs: Observation, cfg: Config) -> tuple[np.ndarray, np.ndarray
 
 def eligible_pairs(obs: Observation) -> np.ndarray:
     """(B, N, O) bool: a listed orphan, the bee active, a free task slot."""
-    alive = obs.bee[..., _B["terminated"]] < 0.5
+    alive = obs.bee[..., Bee.TERMINATED] < 0.5
     room = obs.task_mask.sum(-1) < obs.tasks.shape[2]
     return (obs.orphan_mask > 0) & (alive & room)[..., None]

@@ -13,10 +13,10 @@ import torch
 from torch import nn
 
 from bee_sim.config import Config
-from bee_sim.core.world import Observation
+from bee_sim.core import Observation
 
-from bee_agents.encoders import MHA
-
+from .attention import MHA
+from .config import RetaskNetConfig
 from .features import DIM, SLICES, eligible_pairs, pair_features
 
 
@@ -43,12 +43,13 @@ class RetaskNet(nn.Module):
         return torch.softmax(self(x), dim=-1)[..., 1]
 
 
-def build(cfg: Config) -> RetaskNet:
-    return RetaskNet(cfg.retask_net.embed_dim, cfg.retask_net.heads)
+def build(rc: RetaskNetConfig) -> RetaskNet:
+    return RetaskNet(rc.embed_dim, rc.heads)
 
 
 @torch.no_grad()
-def claim_scores(net: RetaskNet, obs: Observation, cfg: Config) -> np.ndarray | None:
+def claim_scores(net: RetaskNet, obs: Observation, world: Config,
+                 rc: RetaskNetConfig) -> np.ndarray | None:
     """Claim scores (B, N, O): p_adopt for eligible pairs, 0 elsewhere; None without orphans.
     The world adopts where the score exceeds retask.adopt_threshold (p_adopt > 0.5).
     `net` may be anything with the RetaskNet's p_adopt (the policy's traced one)."""
@@ -57,7 +58,7 @@ def claim_scores(net: RetaskNet, obs: Observation, cfg: Config) -> np.ndarray | 
     eligible = eligible_pairs(obs)
     out = np.zeros(eligible.shape, dtype=np.float64)
     if eligible.any():   # the features and the network only where some pair may be claimed
-        feats, _ = pair_features(obs, cfg)
+        feats, _ = pair_features(obs, world, rc)
         p = net.p_adopt(torch.from_numpy(feats[eligible])).double().numpy()
         out[eligible] = p
     return out

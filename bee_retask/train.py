@@ -12,73 +12,104 @@ Fit. Cross-entropy on p_adopt with an L2 penalty lambda ||theta||^2 (eq. 17), Ad
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 import torch
-import torch.nn.functional as F
+from torch import nn
 
 from bee_sim.config import Config
-from bee_sim.core import World, generate
+from bee_sim.core import Observation, Scenario, World, generate, play
 from bee_sim.core.claims import NO_WINNER
-from bee_sim.policies import make_policy
+from bee_sim.policies import Policy, make_policy
 
-from .features import pair_features
+from .config import RetaskNetConfig
+from .features import DIM, pair_features
 from .net import RetaskNet, build
 
+# ---------------------------------------------------------------------------- labels
 
-def counterfactual_labels(cfg: Config, seeds) -> tuple[np.ndarray, np.ndarray]:
+
+class NoAdoption:
+    """`policy`'s actions with its claims withheld: nobody adopts anything."""
+
+    def __init__(self, policy: Policy):
+        self.policy = policy
+
+    def act(self, obs: Observation) -> tuple[np.ndarray, None]:
+        actions, _ = self.policy.act(obs)
+        return actions, None
+
+
+class Witness(NoAdoption):
+    """NoAdoption that keeps its actions and the steps at which new orphans were listed
+    (of a single scenario, played from its first step)."""
+
+    def __init__(self, policy: Policy):
+        super().__init__(policy)
+        self.actions: list[np.ndarray] = []
+        self.events: list[int] = []
+        self.seen = 0
+
+    def act(self, obs: Observation) -> tuple[np.ndarray, None]:
+        listed = int(obs.orphan_mask[0, 0].sum())
+        if listed > self.seen:
+            self.events.append(len(self.actions))   # the step about to be played
+        self.seen = listed
+        actions, _ = super().act(obs)
+        self.actions.append(actions)
+        return actions, None
+
+
+def counterfactual_labels(world: Config, rc: RetaskNetConfig,
+                          seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """-> features (P, DIM), labels (P,) from counterfactual greedy rollouts."""
-    greedy = make_policy("greedy", cfg)
+    greedy = make_policy("greedy", world)
     X, Y = [], []
     for seed in seeds:
-        sc = generate(cfg, int(seed))
-        world = World(cfg, [sc])
-        actions, events, seen = [], [], 0
-        while world.t < world.horizon:
-            n_orph = int(world.obs.orphan_mask[0, 0].sum())
-            if n_orph > seen:
-                events.append(world.t)
-            seen = n_orph
-            a, _ = greedy.act(world.obs)
-            actions.append(a)
-            world.step(a, None)
-        for t_ev in events:
-            X_ev, Y_ev = _event_labels(cfg, sc, actions, t_ev, greedy)
+        sc = generate(world, int(seed))
+        witness = Witness(greedy)
+        play(World(world, [sc]), witness)
+        for t_ev in witness.events:
+            X_ev, Y_ev = _event_labels(world, rc, sc, witness.actions, t_ev, greedy)
             X.append(X_ev)
             Y.append(Y_ev)
     if not X:
-        return np.zeros((0, 22), np.float32), np.zeros(0, np.float32)
+        return np.zeros((0, DIM), np.float32), np.zeros(0, np.float32)
     return np.concatenate(X), np.concatenate(Y)
 
 
-def _event_labels(cfg, sc, actions, t_ev, greedy):
-    probe = World(cfg, [sc])
+def _event_labels(world: Config, rc: RetaskNetConfig, sc: Scenario,
+                  actions: list[np.ndarray], t_ev: int,
+                  greedy: Policy) -> tuple[np.ndarray, np.ndarray]:
+    """The labels of the pairs eligible at step `t_ev` of `sc` (greedy's `actions` before)."""
+    probe = World(world, [sc])
     for t in range(t_ev):
         probe.step(actions[t], None)
-    feats, elig = pair_features(probe.obs, cfg)
+    feats, elig = pair_features(probe.obs, world, rc)
     bees, slots = np.nonzero(elig[0])
     if bees.size == 0:
         return np.zeros((0, feats.shape[-1]), np.float32), np.zeros(0, np.float32)
     P = bees.size
-    world = World(cfg, [sc] * (P + 1))   # copy P: the baseline, no adoption
+    copies = World(world, [sc] * (P + 1))   # copy P: the baseline, no adoption
     for t in range(t_ev):
-        world.step(np.repeat(actions[t], P + 1, axis=0), None)
-    a, _ = greedy.act(world.obs)
-    pending = world.begin_step(a)
-    winners = np.full((P + 1, world.O), NO_WINNER)
+        copies.step(np.repeat(actions[t], P + 1, axis=0), None)
+    a, _ = greedy.act(copies.obs)
+    pending = copies.begin_step(a)
+    winners = np.full((P + 1, copies.O), NO_WINNER)
     winners[np.arange(P), slots] = bees
-    world.end_step(pending, winners=winners)
-    while world.t < world.horizon:
-        a, _ = greedy.act(world.obs)
-        world.step(a, None)
-    pollen = world.stats["pollen"]
-    y = (pollen[:P] > pollen[P] + cfg.retask_net.label_margin).astype(np.float32)
+    copies.end_step(pending, winners=winners)
+    play(copies, NoAdoption(greedy))
+    pollen = copies.stats["pollen"]
+    y = (pollen[:P] > pollen[P] + rc.label_margin).astype(np.float32)
     return feats[0, bees, slots], y
 
 
-def fit(net: RetaskNet, X: np.ndarray, Y: np.ndarray, cfg: Config, epochs: int | None = None
-        ) -> list[float]:
+# ---------------------------------------------------------------------------- fit
+
+def fit(net: RetaskNet, X: np.ndarray, Y: np.ndarray, rc: RetaskNetConfig,
+        epochs: int | None = None) -> list[float]:
     """Minimise eq. 17 on (X, Y). -> mean loss per epoch."""
-    rc = cfg.retask_net
     gen = torch.Generator().manual_seed(rc.seed)
     opt = torch.optim.Adam(net.parameters(), lr=rc.lr)
     x, y = torch.from_numpy(X), torch.from_numpy(Y).long()
@@ -89,7 +120,7 @@ def fit(net: RetaskNet, X: np.ndarray, Y: np.ndarray, cfg: Config, epochs: int |
         tot = 0.0
         for i in range(0, len(x), rc.batch):
             idx = perm[i:i + rc.batch]
-            ce = F.cross_entropy(net(x[idx]), y[idx])
+            ce = nn.functional.cross_entropy(net(x[idx]), y[idx])
             l2 = sum((p ** 2).sum() for p in net.parameters())
             loss = ce + rc.l2 * l2
             opt.zero_grad()
@@ -101,21 +132,29 @@ def fit(net: RetaskNet, X: np.ndarray, Y: np.ndarray, cfg: Config, epochs: int |
     return hist
 
 
-def train_retask(cfg: Config, log=print) -> tuple[RetaskNet, dict]:
-    """Label `label_scenarios` training scenarios and fit a fresh net. -> (net, report)."""
-    rc, t = cfg.retask_net, cfg.training
+def label_seeds(rc: RetaskNetConfig, training_seed: int) -> list[int]:
+    """The seeds of the label scenarios: 900,000 + i, shifted by the net's and the
+    learners' seeds."""
+    return [rc.seed * 7919 + training_seed * 1_000_003 + 900_000 + i
+            for i in range(rc.label_scenarios)]
+
+
+def train_retask(world: Config, rc: RetaskNetConfig, training_seed: int,
+                 log: Callable[[str], None] = print) -> tuple[RetaskNet, dict]:
+    """Label `label_scenarios` scenarios and fit a fresh net. -> (net, report).
+    `training_seed` is the learners' `training.seed`: their run's labels are its own."""
     torch.manual_seed(rc.seed)
-    seeds = [rc.seed * 7919 + t.seed * 1_000_003 + 900_000 + i for i in range(rc.label_scenarios)]
-    X, Y = counterfactual_labels(cfg, seeds)
+    seeds = label_seeds(rc, training_seed)
+    X, Y = counterfactual_labels(world, rc, seeds)
     log(f"retask: {len(Y)} counterfactual labels from {len(seeds)} scenarios, "
         f"{Y.mean() if len(Y) else 0:.2f} positive")
     n_val = len(Y) // 5
-    net = build(cfg)
-    hist = fit(net, X[n_val:], Y[n_val:], cfg)
+    net = build(rc)
+    hist = fit(net, X[n_val:], Y[n_val:], rc)
     with torch.no_grad():
-        pred = (net.p_adopt(torch.from_numpy(X[:n_val])) > cfg.retask.adopt_threshold).numpy()
+        pred = (net.p_adopt(torch.from_numpy(X[:n_val])) > world.retask.adopt_threshold).numpy()
     acc = float((pred == (Y[:n_val] > 0.5)).mean()) if n_val else float("nan")
-    report = {"labels": int(len(Y)), "positive": float(Y.mean()) if len(Y) else 0.0,
+    report = {"labels": len(Y), "positive": float(Y.mean()) if len(Y) else 0.0,
               "val_accuracy": acc, "final_ce": hist[-1] if hist else float("nan"),
               "label_seeds": [seeds[0], seeds[-1]]}
     log(f"retask: validation accuracy {acc:.3f} on {n_val} held-out pairs")

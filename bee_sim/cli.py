@@ -1,9 +1,12 @@
-"""`bee-sim`: the command line of the in-process world.
+"""`bee-sim`: the command line, the top floor of the house.
 
     bee-sim episode --policy greedy --seed 7 [--render out.gif] [--set env.horizon=400]
     bee-sim scenario --seed 7 [--out scenario.json]
+    bee-sim train --algo pg                 (bee_agents.cli)
+    bee-sim evaluate | milp                 (bee_sim.study.cli)
 
-A bad config, a bad value or a missing file is one line on stderr and exit status 2.
+Every command of every layer is registered here, in one place. A bad config, a bad value or
+a missing file is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -11,41 +14,35 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
+from typing import Any
 
-from .config import Config, ConfigError, load_config
+from bee_agents import cli as train_cli
 
-
-def _config_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default=None,
-                        help="config file or preset name (default: config/default.yaml)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE", help="override a config value, e.g. env.grid=20")
-    parser.add_argument("--horizon", type=int, default=None,
-                        help="timesteps T (shorthand for --set env.horizon=T)")
-    parser.add_argument("--seed", type=int, default=7, help="scenario seed (default 7)")
+from .cliargs import add_config_arguments, config_from_args
+from .config import Config, ConfigError
+from .core import Scenario, World, generate
+from .episode import run_episode
+from .policies import make_policy, policy_names
+from .render import GifRecorder, save_png
+from .study import cli as study_cli
 
 
-def _load(args: argparse.Namespace) -> Config:
-    overrides = list(args.overrides)
-    if args.horizon is not None:
-        overrides.append(f"env.horizon={args.horizon}")
-    return load_config(args.config, overrides)
+def _load_run(path: str) -> tuple[Scenario, Config, dict[str, Any] | None]:
+    """A recorded run, for `bee-sim milp RUN.mcap` and the study's `recordings:`. Reading an
+    MCAP file needs rclpy, which `bee-sim episode` must not load: imported when asked for."""
+    from .ros.recorded_run import load_run
+    return load_run(path)
 
 
 def cmd_episode(args: argparse.Namespace) -> int:
-    from .core import generate
-    from .episode import run_episode
-    from .policies import make_policy
-
-    cfg = _load(args)
+    cfg = config_from_args(args)
     policy = make_policy(args.policy, cfg, seed=args.seed, checkpoint=args.checkpoint)
     scenario = generate(cfg, args.seed)
     hooks = []
     recorder = None
     if args.render:
-        from .render import GifRecorder
         path = Path(args.render)
         if path.suffix.lower() not in (".gif", ".png"):
             raise ConfigError(f"--render {args.render}: expected a .gif or .png path")
@@ -55,9 +52,9 @@ def cmd_episode(args: argparse.Namespace) -> int:
     progress = _Progress(cfg.env.horizon, enabled=not args.quiet and not args.json)
     hooks.append(progress)
 
-    final = {}
+    final: dict[str, World] = {}
 
-    def on_step(world) -> None:
+    def on_step(world: World) -> None:
         final["world"] = world
         for hook in hooks:
             hook(world)
@@ -68,7 +65,6 @@ def cmd_episode(args: argparse.Namespace) -> int:
     if recorder is not None:
         written.append(str(recorder.save()))
     elif args.render:
-        from .render import save_png
         save_png(final["world"], args.render)
         written.append(args.render)
     if args.json:
@@ -84,9 +80,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
-    from .core import generate
-
-    cfg = _load(args)
+    cfg = config_from_args(args)
     scenario = generate(cfg, args.seed)
     if args.out:
         scenario.save(args.out)
@@ -110,12 +104,12 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 class _Progress:
     """A one-line progress meter on stderr for long episodes (only on a terminal)."""
 
-    def __init__(self, total: int, enabled: bool):
+    def __init__(self, total: int, enabled: bool) -> None:
         self.total = total
         self.enabled = enabled and sys.stderr.isatty() and total >= 200
         self.last = -1
 
-    def __call__(self, world) -> None:
+    def __call__(self, world: World) -> None:
         if not self.enabled:
             return
         pct = 100 * world.t // self.total
@@ -131,31 +125,16 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-# Subcommands that live with their own layer: each module has `register(subparsers)`.
-EXTENSIONS = ("bee_agents.cli", "bee_sim.study.cli")
-
-
-def _register_extensions(sub) -> None:
-    import importlib
-    for name in EXTENSIONS:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name is not None and name.startswith(exc.name):
-                continue  # that part is not installed (or not written yet)
-            raise
-        module.register(sub)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bee-sim", description="The bee-foraging world.")
     sub = parser.add_subparsers(dest="command", required=True)
-    _register_extensions(sub)
+    train_cli.register(sub)
+    study_cli.register(sub, load_run=_load_run)
 
     ep = sub.add_parser("episode", help="run one in-process episode and print its score")
-    _config_args(ep)
+    add_config_arguments(ep)
     ep.add_argument("--policy", default="greedy",
-                    help="random, greedy, ddqn or pg (default greedy)")
+                    help=f"{', '.join(policy_names())} (default greedy)")
     ep.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="weights of a learned policy (default checkpoints/<policy>.pt)")
     ep.add_argument("--render", default=None, metavar="OUT",
@@ -167,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep.set_defaults(func=cmd_episode)
 
     sc = sub.add_parser("scenario", help="print or save the scenario of a seed")
-    _config_args(sc)
+    add_config_arguments(sc)
     sc.add_argument("--out", default=None, help="write the scenario as JSON to this file")
     sc.add_argument("--json", action="store_true", help="print the scenario as JSON")
     sc.set_defaults(func=cmd_scenario)

@@ -9,8 +9,8 @@ A failed bee is terminated and leaves `agents`; at the horizon the rest are trun
 
 from __future__ import annotations
 
-import functools
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -19,6 +19,7 @@ from pettingzoo import ParallelEnv
 from .config import Config, load_config
 from .core import BEE_FEATURES, CAUSES, DO_NOTHING, FLOWER_FEATURES, Scenario, World, generate
 from .core.score import Score
+from .render import draw
 
 
 def agent_name(bee: int) -> str:
@@ -26,8 +27,9 @@ def agent_name(bee: int) -> str:
 
 
 class BeeForagingEnv(ParallelEnv):
-    metadata = {"name": "bee_foraging_v0", "render_modes": ["rgb_array"],
-                "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {"name": "bee_foraging_v0",
+                                          "render_modes": ["rgb_array"],
+                                          "is_parallelizable": True}
 
     def __init__(self, config: Config | str | None = None, overrides: Any = (),
                  render_mode: str | None = None):
@@ -44,15 +46,27 @@ class BeeForagingEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._seeds = np.random.default_rng()
         self.world: World | None = None
+        # one space object per agent, kept: seeding a space must stick (parallel_seed_test)
+        self._observation_spaces: dict[str, spaces.Dict] = {}
+        self._action_spaces: dict[str, spaces.Discrete] = {}
 
     # ------------------------------------------------------------------ spaces
 
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Dict:
+        if agent not in self._observation_spaces:
+            self._observation_spaces[agent] = self._make_observation_space()
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        if agent not in self._action_spaces:
+            self._action_spaces[agent] = spaces.Discrete(3 + self.cfg.env.max_tasks)
+        return self._action_spaces[agent]
+
+    def _make_observation_space(self) -> spaces.Dict:
         e = self.cfg.env
         K, O, F = e.max_tasks, e.max_orphans, len(FLOWER_FEATURES)
-        unit = lambda *shape: spaces.Box(0.0, 1.0, shape, np.float32)  # noqa: E731
-        flag = lambda n: spaces.Box(0, 1, (n,), np.int8)  # noqa: E731
+        unit = lambda *shape: spaces.Box(0.0, 1.0, shape, np.float32)
+        flag = lambda n: spaces.Box(0, 1, (n,), np.int8)
         return spaces.Dict({
             "bee": unit(len(BEE_FEATURES)),
             "tasks": unit(K, F),
@@ -61,10 +75,6 @@ class BeeForagingEnv(ParallelEnv):
             "orphan_mask": flag(O),
             "action_mask": flag(3 + K),
         })
-
-    @functools.lru_cache(maxsize=None)
-    def action_space(self, agent: str) -> spaces.Discrete:
-        return spaces.Discrete(3 + self.cfg.env.max_tasks)
 
     # ------------------------------------------------------------------ episode
 
@@ -115,7 +125,8 @@ class BeeForagingEnv(ParallelEnv):
         out = {}
         for agent in self.agents if agents is None else agents:
             i = self._index[agent]
-            out[agent] = {"bee": o.bee[0, i], "tasks": o.tasks[0, i], "task_mask": o.task_mask[0, i],
+            out[agent] = {"bee": o.bee[0, i], "tasks": o.tasks[0, i],
+                          "task_mask": o.task_mask[0, i],
                           "orphans": o.orphans[0, i], "orphan_mask": o.orphan_mask[0, i],
                           "action_mask": o.action_mask[0, i]}
         return out
@@ -132,7 +143,6 @@ class BeeForagingEnv(ParallelEnv):
     def render(self):
         if self.render_mode is None or self.world is None:
             return None
-        from .render import draw
         return np.asarray(draw(self.world))
 
     def close(self) -> None:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from .config import Config
-from .core import Scenario, World, generate
+from .core import Scenario, Turn, World, generate, play
 from .core.score import Score
 from .policies import Policy
 
@@ -17,7 +17,7 @@ from .policies import Policy
 class EpisodeResult:
     scenario: Scenario
     score: Score
-    actions: np.ndarray                  # (T, N) int64: the action applied (0 where a bee did not act)
+    actions: np.ndarray                  # (T, N) int64: the action applied (0 where a bee idled)
     rewards: np.ndarray                  # (T, N) float64
     adoptions: list[tuple[int, int, int]] = field(default_factory=list)  # (step, bee, flower)
 
@@ -39,18 +39,21 @@ def run_episode(cfg: Config, policy: Policy, seed: int | None = None, *,
     actions = np.zeros((T, N), dtype=np.int64)
     rewards = np.zeros((T, N))
     adoptions: list[tuple[int, int, int]] = []
-    if on_step:
-        on_step(world)
-    while world.t < T:
-        t = world.t
-        act, claims = policy.act(world.obs)
-        owner_before = world.owner.copy()
-        res = world.step(act, claims)
-        actions[t], rewards[t] = np.where(res.acted[0], act[0], 0), res.reward[0]
+    owner = world.owner[0].copy()
+
+    def keep(world: World, turn: Turn) -> None:
+        res = turn.result
+        actions[turn.t] = np.where(res.acted[0], turn.actions[0], 0)
+        rewards[turn.t] = res.reward[0]
         if res.adopted.any():
-            for j in np.flatnonzero(world.owner[0] != owner_before[0]):
-                adoptions.append((t, int(world.owner[0, j]), int(j)))
+            adoptions.extend((turn.t, int(world.owner[0, j]), int(j))
+                             for j in np.flatnonzero(world.owner[0] != owner))
+        owner[:] = world.owner[0]
         if on_step:
             on_step(world)
+
+    if on_step:
+        on_step(world)
+    play(world, policy, on_step=keep)
     return EpisodeResult(scenario=scenario, score=world.score(0), actions=actions,
                          rewards=rewards, adoptions=adoptions)

@@ -1,24 +1,33 @@
-"""Reference policies: `random` and the `greedy` heuristic, the baselines of every table.
+"""Reference policies (`random` and the `greedy` heuristic, the baselines of every table) and
+the registry that finds every other policy.
 
 A policy maps a batch of local observations (`bee_sim.core.Observation`, any B and N) to an
 action per bee and, optionally, orphan-claim scores. It reads each bee's own slice only, so
 the same policy runs in process, in the batched env, and inside one ROS 2 agent process.
+
+Policies that live above the world library (the learned ones of bee_agents, or a user's own)
+register as entry points of the group `bee_sim.policies`: a name and a factory
+`factory(cfg, seed=0, checkpoint=None) -> Policy`, loaded only when that name is asked for (so
+greedy never imports torch). setup.py declares the project's own.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from collections.abc import Callable
+from functools import cache
+from importlib.metadata import EntryPoint, entry_points
+from typing import Protocol
 
 import numpy as np
 
 from .config import Config
 from .core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, Observation
+from .core.features import BeeFeature as Bee
+from .core.features import FlowerFeature as Fl
 from .core.harvest import not_to_pass_up
 from .core.reach import row_reaches, steps_until_reach
-from .core.world import BEE_FEATURES, FLOWER_FEATURES
 
-_BEE = {name: i for i, name in enumerate(BEE_FEATURES)}
-_FL = {name: i for i, name in enumerate(FLOWER_FEATURES)}
+ENTRY_POINT_GROUP = "bee_sim.policies"
 
 
 class Policy(Protocol):
@@ -64,13 +73,13 @@ class GreedyPolicy:
     def act(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
         g = self.cfg.greedy
         bee, tasks = obs.bee, obs.tasks
-        energy, load, now = bee[..., _BEE["energy"]], bee[..., _BEE["load"]], bee[..., _BEE["time"]]
-        t_min, t_max = tasks[..., _FL["t_min"]], tasks[..., _FL["t_max"]]
+        energy, load, now = bee[..., Bee.ENERGY], bee[..., Bee.LOAD], bee[..., Bee.TIME]
+        t_min, t_max = tasks[..., Fl.T_MIN], tasks[..., Fl.T_MAX]
         open_ = obs.action_mask[..., HARVEST:] > 0
-        worth = open_ & not_to_pass_up(now[..., None], t_min, t_max, tasks[..., _FL["hard"]] > 0.5,
+        worth = open_ & not_to_pass_up(now[..., None], t_min, t_max, tasks[..., Fl.HARD] > 0.5,
                                        self.cfg.flowers)
         # earliest deadline first, then highest priority, then lowest slot
-        key = np.where(worth, t_max - 1e-3 * tasks[..., _FL["priority"]], np.inf)
+        key = np.where(worth, t_max - 1e-3 * tasks[..., Fl.PRIORITY], np.inf)
         best = key.argmin(axis=-1)
         actions = np.where(worth.any(axis=-1), HARVEST + best, DO_NOTHING)
         actions = np.where(load >= g.offload_above, GROOM_OFFLOAD, actions)
@@ -82,13 +91,13 @@ class GreedyPolicy:
             return None
         g1 = self.grid - 1
         bee, orph = obs.bee, obs.orphans
-        row = np.rint(bee[..., _BEE["y"]] * g1).astype(np.int64)[..., None]
-        col = np.rint(bee[..., _BEE["x"]] * g1).astype(np.int64)[..., None]
-        f_row = np.rint(orph[..., _FL["y"]] * g1).astype(np.int64)
-        f_col = np.rint(orph[..., _FL["x"]] * g1).astype(np.int64)
-        alive = bee[..., _BEE["terminated"]] == 0
+        row = np.rint(bee[..., Bee.Y] * g1).astype(np.int64)[..., None]
+        col = np.rint(bee[..., Bee.X] * g1).astype(np.int64)[..., None]
+        f_row = np.rint(orph[..., Fl.Y] * g1).astype(np.int64)
+        f_col = np.rint(orph[..., Fl.X] * g1).astype(np.int64)
+        alive = bee[..., Bee.TERMINATED] == 0
         room = obs.task_mask.sum(axis=-1) < obs.task_mask.shape[-1]
-        still_useful = (orph[..., _FL["hard"]] == 0) | (now[..., None] <= orph[..., _FL["t_max"]])
+        still_useful = (orph[..., Fl.HARD] == 0) | (now[..., None] <= orph[..., Fl.T_MAX])
         want = ((obs.orphan_mask > 0) & row_reaches(row, f_row) & still_useful
                 & (alive & room)[..., None])
         ahead = steps_until_reach(row, col, f_row, f_col, self.grid)
@@ -96,31 +105,44 @@ class GreedyPolicy:
         return np.where(want, score, 0.0)
 
 
-def _learned(algo: str) -> Callable[..., Policy]:
-    """The learned policies (bee_agents), imported only when asked for: torch is not loaded
-    for random or greedy. They read checkpoints/<algo>.pt unless given a checkpoint path."""
-    def factory(cfg: Config, seed: int | None = 0, checkpoint: str | None = None) -> Policy:
-        from bee_agents.policy import make_learned
-        return make_learned(algo, cfg, seed, checkpoint=checkpoint)
-    return factory
+BUILTIN: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "greedy": GreedyPolicy}
 
 
-POLICIES: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "greedy": GreedyPolicy,
-                                              "ddqn": _learned("ddqn"), "pg": _learned("pg")}
-LEARNED = ("ddqn", "pg")
+@cache
+def _registered() -> dict[str, EntryPoint]:
+    """The policies installed packages register (first registration of a name wins)."""
+    found: dict[str, EntryPoint] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in BUILTIN:
+            found.setdefault(ep.name, ep)
+    return found
+
+
+def policy_names() -> tuple[str, ...]:
+    """Every policy make_policy can build: the reference ones, then the registered ones."""
+    return (*BUILTIN, *sorted(_registered()))
+
+
+def takes_checkpoint(name: str) -> bool:
+    """A registered policy reads weights (`--checkpoint`); the reference ones do not."""
+    return name in _registered()
 
 
 def make_policy(name: str, cfg: Config, seed: int | None = 0,
                 checkpoint: str | None = None) -> Policy:
-    """A policy by name; `checkpoint` is the weights file of a learned one (ddqn, pg)."""
-    try:
-        factory = POLICIES[name]
-    except KeyError:
+    """A policy by name; `checkpoint` is the weights file of a registered (learned) one."""
+    if name in BUILTIN:
+        if checkpoint is not None:
+            learned = ", ".join(sorted(_registered())) or "none installed"
+            raise ValueError(f"--checkpoint applies to the learned policies ({learned}), "
+                             f"not {name!r}")
+        return BUILTIN[name](cfg, seed)
+    ep = _registered().get(name)
+    if ep is None:
+        hint = "" if _registered() else (
+            "; learned policies register through the package's entry points: build the "
+            "workspace (colcon build) or `pip install -e .`")
         raise ValueError(f"unknown policy {name!r}: expected one of "
-                         f"{', '.join(sorted(POLICIES))}") from None
-    if checkpoint is not None:
-        if name not in LEARNED:
-            raise ValueError(f"--checkpoint applies to the learned policies "
-                             f"({', '.join(LEARNED)}), not {name!r}")
-        return factory(cfg, seed, checkpoint=checkpoint)
-    return factory(cfg, seed)
+                         f"{', '.join(policy_names())}{hint}")
+    factory: Callable[..., Policy] = ep.load()
+    return factory(cfg, seed, checkpoint=checkpoint)

@@ -17,21 +17,22 @@ lightly tinted, to show the trajectories.
 from __future__ import annotations
 
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from .core import World, generate
+from .core import Turn, World, generate, play
 
 if TYPE_CHECKING:  # only for annotations
     from .config import Config
     from .core.score import Score
 
-__all__ = ["COLORS", "draw", "save_png", "cell_box", "GifRecorder", "render_episode_gif"]
+__all__ = ["COLORS", "GifRecorder", "cell_box", "draw", "render_episode_gif", "save_png"]
 
 # One fixed table of colours; its order is the palette of every GIF frame.
 COLORS: dict[str, tuple[int, int, int]] = {
@@ -271,7 +272,7 @@ def _render(world: World, index: int, cell: int, mode: str) -> Image.Image:
     orphan = np.asarray(world.orphan_flags()[index], dtype=bool)
     hard = np.asarray(world.hard[index], dtype=bool)
     for j, (r, c) in enumerate(zip(world.flower_row[index].tolist(),
-                                   world.flower_col[index].tolist())):
+                                   world.flower_col[index].tolist(), strict=True)):
         _flower(d, pen, x0 + c * cell, y0 + r * cell, cell, harvested=bool(harvested[j]),
                 orphan=bool(orphan[j]), hard=bool(hard[j]))
 
@@ -325,7 +326,8 @@ class GifRecorder:
         self._frames: list[bytes] = []
         self._size: tuple[int, int] | None = None
 
-    def __call__(self, world: World) -> None:
+    def __call__(self, world: World, turn: Turn | None = None) -> None:
+        """Keep a frame of `world` (an `on_step` hook of bee_sim.core.play)."""
         t = int(world.t)
         if t % self.every and t < world.horizon:
             return
@@ -377,8 +379,7 @@ def render_episode_gif(cfg: Config, policy: _Policy, seed: int, path: str | Path
     score; `kw` goes to GifRecorder (cell, every, fps).
 
     It plays the episode as `bee_sim.episode.run_episode` does (same scenario, same policy
-    reset, same steps, so the same score) but with the core alone: the renderer sits below
-    the episode layer and must not import it (tests/test_layers.py).
+    reset, the same play loop, so the same score).
     """
     kw.setdefault("index", 0)
     recorder = GifRecorder(path, **kw)
@@ -386,9 +387,6 @@ def render_episode_gif(cfg: Config, policy: _Policy, seed: int, path: str | Path
     world = World(cfg, [scenario])
     policy.reset(scenario.seed)
     recorder(world)
-    while world.t < world.horizon:
-        actions, claims = policy.act(world.obs)
-        world.step(actions, claims)
-        recorder(world)
+    play(world, policy, on_step=recorder)
     recorder.save()
     return world.score(0)

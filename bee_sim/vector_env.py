@@ -7,7 +7,7 @@ Every scenario has the same horizon, so all B episodes end on the same step.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

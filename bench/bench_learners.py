@@ -2,10 +2,12 @@
 quality at T = 100, 400, 800 on held-out scenarios for ddqn, pg, greedy and random.
 Prints one JSON object (and writes it to --out).
 
-    python bench/bench_learners.py [--runs runs] [--horizons 100 400 800] [--out out/bench_learners.json]
+    python bench/bench_learners.py [--runs runs] [--horizons 100 400 800]
+                                   [--out out/bench_learners.json]
 
-Held-out scenarios are evaluation.seed, evaluation.seed + 1, ... (10 of them, the
-`evaluation.scenarios` of Table 5), never used in training or validation.
+Held-out scenarios are the study's (config/experiment.yaml): seed, seed + 1, ... (10 of
+them, Table 5's `scenarios`), never used in training or validation. The world is the default
+one (config/default.yaml).
 """
 
 from __future__ import annotations
@@ -19,23 +21,25 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bee_sim.config import load_config
+from bee_agents.config import ALGOS as LEARNED
+from bee_sim.config import config_dir, load_config
+from bee_sim.core import World, generate, play
 from bee_sim.policies import make_policy
+from bee_sim.study.spec import load_experiment
 from bee_sim.vector_env import VectorBeeEnv
 
 
-def latency(cfg, name: str, n: int = 500) -> dict:
+def latency(cfg, name: str, seed: int, n: int = 500) -> dict:
     """observation -> action for one bee, (1, 1, ...) slices, as the ROS 2 agent calls it.
     Wall time, and the thread's CPU time (the same less the time other processes took the
     core: what a loaded machine adds)."""
     pol = make_policy(name, cfg, seed=0)
     env = VectorBeeEnv(cfg)
-    obs = env.reset([cfg.evaluation.seed])
+    obs = env.reset([seed])
     slices, rng = [], np.random.default_rng(0)
     while len(slices) < n:
-        for i in range(cfg.env.bees):
-            slices.append(type(obs)(**{k: (v[:1, i:i + 1] if k != "orphan_ids" else v[:1])
-                                       for k, v in vars(obs).items()}))
+        slices += [type(obs)(**{k: (v[:1, i:i + 1] if k != "orphan_ids" else v[:1])
+                                for k, v in vars(obs).items()}) for i in range(cfg.env.bees)]
         a, c = make_policy("greedy", cfg).act(obs)
         obs, *_ = env.step(a, c)
         if env.world.t >= env.world.horizon:
@@ -57,13 +61,8 @@ def latency(cfg, name: str, n: int = 500) -> dict:
 def quality(cfg, name: str, horizon: int, seeds) -> dict:
     c = cfg.replace(**{"env.horizon": horizon})
     pol = make_policy(name, c, seed=0)
-    env = VectorBeeEnv(c)
-    obs = env.reset(seeds)
-    done = False
-    while not done:
-        a, cl = pol.act(obs)
-        obs, _, _, done, _ = env.step(a, cl)
-    sc = env.scores()
+    world = play(World(c, [generate(c, int(s)) for s in seeds]), pol)
+    sc = [world.score(i) for i in range(world.B)]
     pollen = np.array([s.pollen for s in sc])
     hd = np.array([100 * s.hard_in_window / max(s.hard_total, 1) for s in sc])
     return {"pollen_mean": float(pollen.mean()), "pollen_std": float(pollen.std()),
@@ -73,7 +72,7 @@ def quality(cfg, name: str, horizon: int, seeds) -> dict:
 
 def training(runs: Path) -> dict:
     out = {}
-    for algo in ("ddqn", "pg"):
+    for algo in LEARNED:
         log = runs / algo / "log.json"
         if not log.is_file():
             continue
@@ -95,9 +94,11 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = load_config()
-    seeds = list(range(cfg.evaluation.seed, cfg.evaluation.seed + cfg.evaluation.scenarios))
+    study = load_experiment(config_dir() / "experiment.yaml")
+    seeds = list(range(study.seed, study.seed + study.scenarios))
     res = {"host": platform.node(), "cpu_threads": torch.get_num_threads(),
-           "latency": {p: latency(cfg, p) for p in args.policies if p in ("ddqn", "pg")},
+           "latency": {p: latency(cfg, p, seeds[0]) for p in args.policies
+                       if p in LEARNED},
            "training": training(Path(args.runs)),
            "quality": {str(T): {p: quality(cfg, p, T, seeds) for p in args.policies}
                        for T in args.horizons},

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import pulp
 
@@ -70,11 +71,11 @@ def time_study() -> dict:
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "bee_sim.cli", "evaluate", "--config",
                                "experiment", "--fresh", "--quiet", "--out", out],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t0
         meta = {}
         if proc.returncode == 0:
-            meta = json.load(open(os.path.join(out, "study.json")))
+            meta = json.loads((Path(out) / "study.json").read_text())
     return {"wall_s": round(wall, 1), "rc": proc.returncode, "workers": meta.get("workers"),
             "cells": meta.get("cells_run"), "skipped": meta.get("skipped"),
             "error": proc.stderr.strip().splitlines()[-1] if proc.returncode else None}

@@ -2,15 +2,17 @@
 
     scripts/dev.sh bench bench_service [--horizon 500] [--seed 7]
 
-Three runs, one after the other, each in a ROS_DOMAIN_ID of its own:
+Three runs, one after the other: in the ROS_DOMAIN_ID of the environment if one is set (the
+runs take turns, so they never meet), else each in a domain of its own that this bench picks:
 
 1. service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
    10 agent processes, the markers as they are). Per-step latency is the world's own
    `step_seconds` (observations out to step applied); steps/s is steps / the world's episode
    wall time, which also covers what the world does after `step_seconds` stops the clock
    (the markers). The RSS of the agent processes is sampled from /proc while the episode runs.
-2. service_no_markers: the same world with `grid_markers` patched, in this bench's launcher
-   only, to return an empty MarkerArray: how much of the step the markers cost.
+2. service_no_markers: the same world with `bee_sim.ros.markers.grid_markers` patched, in
+   this bench's launcher only, to return an empty MarkerArray: how much of the step the
+   markers cost.
 3. pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes a
    real bee_interfaces/BeeObservation, filled to the default config's sizes, on each peer's topic
    and waits for all 10 peers to answer with a BeeAction. Same QoS (topics.LOCKSTEP), same
@@ -24,15 +26,17 @@ is read once at the end (shared libraries counted once).
 
 The goal: the service's per-step p50 within 2x of the ping-pong's (`goal_met`).
 
-Both use Fast DDS shared memory on one host. A concurrent test that deletes
-/dev/shm/fastrtps_* (tests/ros_helpers.clean_shm) breaks live runs, which then time out with
-"no hello from agents". To be safe from that, run the bench in a private /dev/shm:
+Both use Fast DDS shared memory on one host. Anything that deletes /dev/shm/fastrtps_* files
+by pattern while the bench runs breaks its live runs, which then time out with "no hello from
+agents" (the tests never do: those that kill processes run over UDPv4 only, which leaves no
+such files). To be safe from other tools that do, run the bench in a private /dev/shm:
 `unshare -m sh -c 'mount --make-rprivate /; mount -t tmpfs tmpfs /dev/shm; python bench/...'`.
 """
 
 from __future__ import annotations
 
 import argparse
+import array
 import json
 import os
 import platform
@@ -46,43 +50,43 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+
+from bee_interfaces.msg import BeeAction, BeeObservation
+from bee_sim.config import load_config
+from bee_sim.core import BeeFeature, FlowerFeature, n_actions
+from bee_sim.ros.topics import LOCKSTEP
 
 N_PEERS = 10
 PP_PREFIX = "/bench_pingpong"
 
 # the world with markers reduced to an empty MarkerArray; everything else is the shipped code
 NO_MARKERS = ("import sys; from visualization_msgs.msg import MarkerArray; "
-              "from bee_sim.ros import world_node as w; "
-              "w.grid_markers = lambda *a, **k: MarkerArray(); sys.exit(w.main(sys.argv[1:]))")
+              "from bee_sim.ros import markers, world_node; "
+              "markers.grid_markers = lambda *a, **k: MarkerArray(); "
+              "sys.exit(world_node.main(sys.argv[1:]))")
 
 
 # --------------------------------------------------------------------------- ping-pong roles
 
 def observation_like_default():
     """A BeeObservation with the default config's array sizes (K=24 tasks, O=16 orphans)."""
-    import array
-
-    from bee_interfaces.msg import BeeObservation
-
-    from bee_sim.config import load_config
     cfg = load_config(None)
-    K, O, nf = cfg.env.max_tasks, cfg.env.max_orphans, 9
+    K, n_orphans = cfg.env.max_tasks, cfg.env.max_orphans
+    n_bee, n_flower = len(BeeFeature), len(FlowerFeature)
     rng = np.random.default_rng(0)
     f32 = lambda n: array.array("f", rng.random(n, dtype=np.float32).tobytes())
     i32 = lambda n: array.array("i", np.arange(n, dtype=np.int32).tobytes())
     u8 = lambda n: array.array("B", np.ones(n, dtype=np.uint8).tobytes())
-    return BeeObservation(step=0, bee=0, bee_state=f32(6), task_ids=i32(K), tasks=f32(K * nf),
-                          task_mask=u8(K), orphan_ids=i32(O), orphans=f32(O * nf),
-                          orphan_mask=u8(O), action_mask=u8(3 + K), resend=False)
+    return BeeObservation(step=0, bee=0, bee_state=f32(n_bee), task_ids=i32(K),
+                          tasks=f32(K * n_flower), task_mask=u8(K), orphan_ids=i32(n_orphans),
+                          orphans=f32(n_orphans * n_flower), orphan_mask=u8(n_orphans),
+                          action_mask=u8(n_actions(K)), resend=False)
 
 
 def run_peer(i: int) -> int:
-    import rclpy
-    from bee_interfaces.msg import BeeAction, BeeObservation
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-
-    from bee_sim.ros.topics import LOCKSTEP
     rclpy.init()
     node = rclpy.create_node(f"pp_peer_{i}")
     pub = node.create_publisher(BeeAction, f"{PP_PREFIX}/peer_{i}/action", LOCKSTEP)
@@ -105,11 +109,6 @@ def run_peer(i: int) -> int:
 
 
 def run_hub(steps: int, out: str) -> int:
-    import rclpy
-    from bee_interfaces.msg import BeeAction, BeeObservation
-    from rclpy.experimental import EventsExecutor
-
-    from bee_sim.ros.topics import LOCKSTEP
     rclpy.init()
     node = rclpy.create_node("pp_hub")
     pubs = [node.create_publisher(BeeObservation, f"{PP_PREFIX}/peer_{i}/observation", LOCKSTEP)
@@ -175,6 +174,16 @@ def run_hub(steps: int, out: str) -> int:
 
 
 # --------------------------------------------------------------------------- measuring
+
+def domains() -> list[int]:
+    """The ROS domain of each of the three runs: ROS_DOMAIN_ID for all of them if it is set,
+    else three of this bench's own."""
+    given = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if given:
+        return [int(given)] * 3
+    base = 1 + (os.getpid() * 3) % 90
+    return [base, base + 1, base + 2]
+
 
 def ros_env(domain: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
@@ -273,7 +282,7 @@ def watch(stream, needles: list[str], lines: list[str]) -> list[threading.Event]
     def read() -> None:
         for line in stream:
             lines.append(line)
-            for needle, ev in zip(needles, events):
+            for needle, ev in zip(needles, events, strict=True):
                 if needle in line:
                     ev.set()
         for ev in events:
@@ -385,14 +394,13 @@ def main() -> None:
     if args.role == "hub":
         sys.exit(run_hub(args.steps, args.out))
 
-    from bee_sim.config import load_config
     cfg = load_config(None)
     if cfg.env.bees != N_PEERS:
         sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")
     ros2 = shutil.which("ros2")
     if ros2 is None:
         sys.exit("bench_service: ros2 is not on PATH: source install/setup.bash first")
-    base = 1 + (os.getpid() * 3) % 90  # three ROS domains of this run's own
+    domain = domains()
     world_args = ["--no-record", "--quiet", "--seed", str(args.seed), "--horizon",
                   str(args.horizon)]
     t_start = time.monotonic()
@@ -406,16 +414,17 @@ def main() -> None:
                     "load_avg_1min_at_start": round(os.getloadavg()[0], 2)}
     with tempfile.TemporaryDirectory(prefix="bench_service_") as tmp:
         tmp = Path(tmp)
-        svc, cmd = service("service", ["ros2", "run", "bee_sim", "world", *world_args], base, tmp)
+        svc, cmd = service("service", ["ros2", "run", "bee_sim", "world", *world_args],
+                           domain[0], tmp)
         result.update(svc)
         result["command_service"] = cmd + " --summary-json <tmp>/service.json"
         nm, cmd = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
-                          base + 1, tmp)
+                          domain[1], tmp)
         result.update(nm)
         result["command_service_no_markers"] = (f"{sys.executable} -c '<world main with "
                                                 f"grid_markers -> empty MarkerArray>' "
                                                 f"{' '.join(world_args)}")
-        pp, hub_cmd, peer_cmd = pingpong(args.horizon, base + 2, tmp)
+        pp, hub_cmd, peer_cmd = pingpong(args.horizon, domain[2], tmp)
         result.update(pp)
         result["command_pingpong_hub"] = hub_cmd + " --out <tmp>/pingpong.json"
         result["command_pingpong_peers"] = peer_cmd

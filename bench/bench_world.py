@@ -54,14 +54,15 @@ def bench_batched(cfg, batch: int, steps: int) -> dict:
         actions = masked_random(rng, obs.action_mask)
         claims = rng.random(obs.orphan_mask.shape)
         t0 = time.perf_counter()
-        obs, reward, term, done, _ = vec.step(actions, claims)
+        obs, _, _, done, _ = vec.step(actions, claims)
         elapsed += time.perf_counter() - t0
         done_steps += 1
         if done:
             resets += 1
             obs = vec.reset(range(resets * batch, (resets + 1) * batch))
     agent_steps = done_steps * batch * cfg.env.bees
-    return {"batch": batch, "steps": done_steps, "env_steps_per_s": round(done_steps * batch / elapsed),
+    return {"batch": batch, "steps": done_steps,
+            "env_steps_per_s": round(done_steps * batch / elapsed),
             "agent_steps_per_s": round(agent_steps / elapsed),
             "ms_per_batched_step": round(1000 * elapsed / done_steps, 3)}
 

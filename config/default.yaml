@@ -1,6 +1,7 @@
-# bee_sim default configuration: every number the paper fixes, and every choice
-# we made where it is open (docs/rules.md says which is which). Presets such as
-# all_hard.yaml name this file in `extends:` and override a few keys.
+# bee_sim default configuration of the world: every number the paper fixes, and every
+# choice we made where it is open (docs/rules.md says which is which). Presets such as
+# all_hard.yaml name this file in `extends:` and override a few keys. The learners'
+# settings are in learners.yaml, the evaluation study's in experiment.yaml.
 
 env:
   grid: 12                 # g: the grid is g x g (Table 5)
@@ -60,78 +61,3 @@ retask:
 greedy:                    # the reference heuristic
   recharge_below: 0.1      # recharge when energy share falls below this
   offload_above: 0.8       # offload when load share reaches this
-
-ddqn:                      # Table 4; the rest are our choices (docs/learners.md)
-  gamma: 0.99
-  lr_worker: 3.0e-5        # encoder + worker
-  lr_goal: 1.0e-3          # coordinator (goal Q head)
-  buffer: 50000
-  batch: 64
-  epsilon_start: 1.0
-  epsilon_end: 0.05
-  epsilon_fraction: 1.0    # share of training over which epsilon decays linearly ("full training horizon")
-  target_update: 100       # gradient steps between hard copies to the target network
-  grad_clip: 1.0
-  embed_dim: 256
-  heads: 8
-  learning_starts: 2000    # agent transitions in the buffer before the first update
-  update_every: 4          # batched env steps (~100 bee transitions each) between gradient updates
-  reward_scale: 0.1        # env reward x this before learning (the env's reward is unchanged)
-  resource_goal_mask: true # no GROOM_OFFLOAD on an empty load, no GROOM_RECHARGE at full energy
-  distance_shaping: true   # Delta Q_j of sec. 4.6
-  pos_freqs: 8             # omega_k = 2^k, k < pos_freqs (eq. 13; d/8 = 8 at d = 64)
-  query_dim: 32            # the learnable attention-pool query q (sec. 4.3)
-  time_scale: 1000         # t/T is embedded as t/T * this many steps (T_max of sec. 4.5)
-  harvest_range: 1         # d_harvest, cells (rule 4)
-
-pg:                        # Table 4; the rest are our choices (docs/learners.md)
-  gamma: 0.99
-  lr: 0.001                # Table 4 says 0.005: it stalls or diverges here (docs/learners.md)
-  update_interval: 10      # one gradient step per this many rollout timesteps (all bees, all envs)
-  value_coef: 0.5
-  entropy_coef: 0.01
-  grad_clip: 1.0
-  embed_dim: 64
-  heads: 4
-  reward_scale: 0.01       # env reward x this before computing returns
-  normalize_advantage: false # true standardises A_t per update (it stalled PG at 0.005)
-  resource_goal_mask: true # the resource-aware goal mask m_t of sec. 4.7
-  distance_shaping: false  # the Delta Q_j term is DDQN's (sec. 4.6)
-  retask_coef: 1.0         # weight of the joint retask term of eq. 18 (0 keeps the net frozen)
-  act: sample              # a trained PG acts by sampling its two distributions (the policy REINFORCE optimised) or by their modes
-  pos_freqs: 8
-  query_dim: 32
-  time_scale: 1000
-  harvest_range: 1
-
-training:                  # Table 5, and how we run it (docs/learners.md)
-  episodes: 300            # single-scenario episodes (envs of them per batched rollout)
-  seed: 0                  # scenario seeds seed*1000003 + episode index; also the torch seed
-  envs: 10                 # scenarios stepped together in the batched env
-  horizons: [100, 200, 400] # T of each batched rollout, in turn (one network for every T: docs/learners.md)
-  eval_every: 50           # episodes between evaluations against greedy (and checkpoints)
-  eval_scenarios: 5        # scenarios per evaluation
-  eval_seed: 500000        # validation scenario seeds start here (held out from training and tests)
-  threads: 1               # torch intra-op threads
-  save_dtype: float16      # dtype of the policy weights in a checkpoint (float16 keeps files small)
-  keep: best               # <algo>.pt is the evaluation with the best validation pollen (best) or the latest (last); last.pt is always the latest
-
-retask_net:                # the neural retasking network of sec. 4.8
-  embed_dim: 32
-  heads: 4                 # "4-head MHA"
-  lr: 1.0e-3
-  l2: 1.0e-4               # lambda of eq. 17
-  epochs: 40
-  batch: 256
-  label_scenarios: 40      # scenarios rolled out for counterfactual labels
-  label_margin: 0.0        # y = 1 when adopting gains more than this much pollen
-  path_scale: 5.0          # s_path = exp(-Delta_d / 5)
-  unreachable_detour: 2    # Delta_d for a flower the bee's row never reaches, in laps of g steps
-  urgent_above: 0.9        # n_urgent counts open tasks with urgency u_j >= this
-  seed: 0
-
-evaluation:                # Table 5
-  horizons: [100, 200, 300, 400, 500, 600, 700, 800, 900, 1000]
-  scenarios: 10
-  runs: 3
-  seed: 1000000            # held-out scenario seeds start here, far from training seeds

@@ -1,9 +1,11 @@
 # The evaluation study of the paper's section 5: `bee-sim evaluate --config config/experiment.yaml`.
 # Every key is required unless marked optional; `--set key=value` overrides one for a run,
 # e.g. --set horizons=[100,500,1000] --set scenarios=3. docs/results.md discusses the output.
+# The study writes into its run folder (`out`, under runs/, which git ignores); only
+# `bee-sim evaluate ... --publish` copies the results (not the cell cache) to results/<name>/.
 
 name: paper                # the study's name (titles, report)
-out: results/paper         # results folder: tables, p-values, figures, cached cells
+out: runs/study/paper      # run folder: tables, p-values, figures, report, cells/ (the cache)
 
 env:
   config: default          # world config file or preset (config/*.yaml)

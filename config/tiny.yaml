@@ -9,9 +9,6 @@ env:
   max_tasks: 12
   max_orphans: 12
 
-training:
-  horizons: [40]
-
 failures:
   fraction: 0.5
   onset: [0.1, 0.4]

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine. It builds what is missing, then runs:
 #   scripts/dev.sh demo  [args]   the main job: `ros2 run bee_sim world` (a full distributed episode)
-#   scripts/dev.sh test  [args]   the test suite
+#   scripts/dev.sh test  [args]   the test suite (pytest args, e.g. -m "not ros" for the fast tier)
+#   scripts/dev.sh lint           ruff on everything, mypy (strict) on the config and the core
 #   scripts/dev.sh bench [name]   the benchmarks (JSON on stdout)
 #   scripts/dev.sh shell          a shell with the workspace sourced
 # What it builds, each step only when needed: .venv with the pinned packages of requirements.txt
@@ -52,6 +53,10 @@ case "$cmd" in
   test)
     ensure_env; ensure_build
     exec python -m pytest -q tests "$@" ;;
+  lint)
+    ensure_env
+    "$VENV/bin/ruff" check .
+    exec "$VENV/bin/mypy" ;;
   bench)
     ensure_env; ensure_build
     if [ $# -gt 0 ]; then exec python "bench/$1.py" "${@:2}"; fi
@@ -60,6 +65,6 @@ case "$cmd" in
     ensure_env; ensure_build
     exec bash -i ;;
   *)
-    sed -n '2,8p' "$0" >&2
+    sed -n '2,9p' "$0" >&2
     exit 2 ;;
 esac

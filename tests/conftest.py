@@ -1,4 +1,12 @@
-"""Shared fixtures: tiny configs and hand-built scenarios for exact rule checks."""
+"""Shared fixtures (tiny configs, hand-built scenarios for exact rule checks) and the tiers.
+
+The tiers, by marker (pyproject.toml lists them):
+  ros    starts ROS 2 processes (the world, agents, replay over DDS, network namespaces)
+  torch  needs torch (the learners, their checkpoints)
+  milp   solves MILPs
+  slow   a larger freshly seeded check, left out of the default run
+`pytest -m "not ros"` is the fast tier; `scripts/dev.sh test` runs all but `slow`.
+"""
 
 from __future__ import annotations
 
@@ -37,3 +45,26 @@ def hand_scenario(grid: int, horizon: int, bees, flowers, seed: int = 0) -> Scen
 
 def cfg_with(cfg: Config, **dotted) -> Config:
     return cfg.replace(**dotted)
+
+
+# Which tests belong to which tier: a whole file, or one test of it.
+TIERS: dict[str, tuple[str, ...]] = {
+    "test_service.py": ("ros",),
+    "test_netns.py": ("ros",),
+    "test_recording.py::test_replay_publishes_every_step_record": ("ros",),
+    "test_recording.py::test_replay_stops_quietly_on_ctrl_c": ("ros",),
+    "test_learners.py": ("torch",),
+    "test_learners_fastpath.py": ("torch",),
+    "test_encoders.py": ("torch",),
+    "test_retask_net.py": ("torch",),
+    "test_milp.py": ("milp",),
+    "test_study.py": ("milp",),
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        file = item.path.name
+        test = f"{file}::{item.originalname}"
+        for mark in TIERS.get(file, ()) + TIERS.get(test, ()):
+            item.add_marker(getattr(pytest.mark, mark))

@@ -35,13 +35,14 @@ def run_world(tmp: Path, *args: str, env=None, timeout: float = 120) -> tuple[di
     """Run a whole episode; returns (the --summary-json content, stderr)."""
     summary = tmp / "summary.json"
     proc = subprocess.run(world_cmd("--summary-json", str(summary), *args), env=env or ros_env(),
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, check=False)
     assert proc.returncode == 0, f"world exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     return json.loads(summary.read_text()), proc.stderr
 
 
 def children_of(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True,
+                         check=False)
     return [int(x) for x in out.stdout.split()]
 
 
@@ -57,7 +58,8 @@ def alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    state = Path(f"/proc/{pid}/stat").read_text().split()[2] if Path(f"/proc/{pid}").exists() else "X"
+    stat = Path(f"/proc/{pid}/stat")
+    state = stat.read_text().split()[2] if stat.exists() else "X"
     return state not in ("Z", "X")
 
 

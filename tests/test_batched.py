@@ -16,7 +16,7 @@ def test_batched_equals_single_on_random_action_streams(preset, seeds):
     cfg = vec.cfg
     obs_b = vec.reset(seeds)
     singles = [BeeForagingEnv(cfg) for _ in seeds]
-    for env, seed in zip(singles, seeds):
+    for env, seed in zip(singles, seeds, strict=True):
         env.reset(options={"scenario": generate(cfg, seed)})
     rng = np.random.default_rng(123)
     B, N, O = len(seeds), cfg.env.bees, cfg.env.max_orphans

@@ -50,7 +50,7 @@ def test_scenario_saves_and_prints(tmp_path, capsys):
 
 def test_a_bad_value_is_one_line_and_status_2():
     proc = subprocess.run([sys.executable, "-m", "bee_sim.cli", "episode", "--set", "env.grid=-4"],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
     assert "env.grid" in proc.stderr and "Traceback" not in proc.stderr
@@ -58,5 +58,5 @@ def test_a_bad_value_is_one_line_and_status_2():
 
 def test_an_unknown_policy_is_one_line():
     proc = subprocess.run([sys.executable, "-m", "bee_sim.cli", "episode", "--policy", "nope"],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     assert proc.returncode == 2 and "unknown policy 'nope'" in proc.stderr

@@ -5,11 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
-from bee_sim.config import ConfigError, config_dir, load_config
+from bee_sim.config import (
+    LEGACY_SECTIONS,
+    ConfigError,
+    config_dir,
+    from_dict,
+    from_record,
+    load_config,
+)
 
-# world presets; experiment*.yaml are study files with a schema of their own (bee_sim.study)
-PRESETS = sorted(p.stem for p in config_dir().glob("*.yaml") if not p.stem.startswith("experiment"))
+# world presets; experiment*.yaml (bee_sim.study) and learners*.yaml (bee_agents) are files
+# of other owners with schemas of their own
+PRESETS = sorted(p.stem for p in config_dir().glob("*.yaml")
+                 if not p.stem.startswith(("experiment", "learners")))
 
 
 @pytest.mark.parametrize("preset", PRESETS)
@@ -24,12 +34,26 @@ def test_defaults_hold_the_papers_tables(default_cfg):
     assert (c.bee.cost.do_nothing, c.bee.cost.offload, c.bee.cost.recharge,
             c.bee.cost.harvest) == (1, 5, 5, 10)
     assert c.flowers.priorities == (0.3, 0.6, 0.99)
-    assert (c.ddqn.lr_worker, c.ddqn.lr_goal, c.ddqn.buffer, c.ddqn.batch) == (3e-5, 1e-3, 50000, 64)
-    # Table 4's PG lr is 0.005; ours is 0.001, a measured deviation (docs/learners.md)
-    assert (c.pg.lr, c.pg.update_interval, c.pg.value_coef, c.pg.entropy_coef) == (0.001, 10, 0.5, 0.01)
-    assert c.training.episodes == 300
-    assert c.evaluation.horizons == tuple(range(100, 1001, 100))
-    assert (c.evaluation.scenarios, c.evaluation.runs) == (10, 3)
+
+
+def test_the_world_config_holds_the_world_only(default_cfg):
+    """Learner and study settings live with their owners, so a Scenario message or a cache
+    key built from the world's config changes only when the world does."""
+    assert set(default_cfg.to_dict()) == {"env", "flowers", "bee", "failures", "reward",
+                                          "retask", "greedy"}
+    with pytest.raises(ConfigError, match=r"--set: ddqn: unknown section"):
+        load_config(None, ["ddqn.lr_goal=0.1"])
+
+
+def test_an_older_record_with_learner_sections_still_reads(default_cfg):
+    """A checkpoint or recording written before the split holds ddqn/pg/... sections, and may
+    lack keys added since: both are tolerated, nothing else is."""
+    tree = default_cfg.to_dict()
+    del tree["flowers"]["soft_early_yield"]
+    old = dict(tree, **{name: {"anything": 1} for name in LEGACY_SECTIONS})
+    assert from_record(old, "old.pt").to_dict() == default_cfg.to_dict()
+    with pytest.raises(ConfigError, match=r"old\.pt: nope: unknown key"):
+        from_record(dict(tree, nope={}), "old.pt")
 
 
 def test_presets_extend_the_default():
@@ -46,8 +70,10 @@ def test_overrides_apply_and_are_validated():
     ("env:\n  gird: 12\n", "bad.yaml: env.gird: unknown key"),
     ("env:\n  grid: twelve\n", "bad.yaml: env.grid: expected an integer, got 'twelve'"),
     ("env:\n  grid: 1\n", "bad.yaml: env.grid: expected a value >= 3, got 1"),
-    ("flowers:\n  hard_fraction: 1.5\n", "bad.yaml: flowers.hard_fraction: expected a value <= 1.0"),
-    ("env:\n  assignment: nearest\n", "bad.yaml: env.assignment: expected one of reachable, random"),
+    ("flowers:\n  hard_fraction: 1.5\n",
+     "bad.yaml: flowers.hard_fraction: expected a value <= 1.0"),
+    ("env:\n  assignment: nearest\n",
+     "bad.yaml: env.assignment: expected one of reachable, random"),
     ("bee:\n  cost: 3\n", "bad.yaml: bee.cost: expected a mapping, got 3"),
     ("env: [1, 2\n", "bad.yaml: line"),
 ])
@@ -69,8 +95,9 @@ def test_a_bad_file_is_one_line_naming_file_and_key(tmp_path, text, expected):
     ("env.bees=13", "--set: env.bees: bees start on distinct rows"),
 ])
 def test_a_bad_override_names_the_key(override, expected):
-    with pytest.raises(ConfigError, match=expected.replace(".", r"\.").replace("[", r"\[")):
+    with pytest.raises(ConfigError) as err:
         load_config(None, [override])
+    assert expected in str(err.value)
 
 
 def test_a_missing_file_is_one_line(tmp_path):
@@ -79,11 +106,10 @@ def test_a_missing_file_is_one_line(tmp_path):
 
 
 def test_every_default_value_is_in_the_yaml_not_the_code():
-    """The schema has no defaults: a key dropped from default.yaml is an error, not a silent value."""
+    """The schema has no defaults: a key dropped from default.yaml is an error, not a silent
+    value."""
     text = (config_dir() / "default.yaml").read_text().replace("  grid: 12", "")
     path = Path(config_dir()) / "default.yaml"
     assert "grid: 12" in path.read_text()
-    import yaml
-    from bee_sim.config import from_dict
-    with pytest.raises(ConfigError, match="env.grid: missing"):
+    with pytest.raises(ConfigError, match=r"env\.grid: missing"):
         from_dict(yaml.safe_load(text), "x.yaml")

@@ -1,4 +1,5 @@
-"""Same seed, same config, same actions: the same trajectory, bit for bit, in and across processes."""
+"""Same seed, same config, same actions: the same trajectory, bit for bit, in process and
+across processes."""
 
 from __future__ import annotations
 

@@ -8,34 +8,39 @@ import numpy as np
 import pytest
 import torch
 
-from bee_agents.encoders import (ObsTensors, SpatialEncoder, TaskAwareEncoder, TemporalEncoder,
-                                 obs_tensors)
-from bee_sim.config import load_config
+from bee_agents.config import load_learner_config
+from bee_agents.encoders import (
+    ObsTensors,
+    SpatialEncoder,
+    TaskAwareEncoder,
+    TemporalEncoder,
+    obs_tensors,
+)
 from bee_sim.vector_env import VectorBeeEnv
 
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config("tiny", ["pg.embed_dim=16", "pg.heads=4"])
+    return load_learner_config("tiny", ["pg.embed_dim=16", "pg.heads=4"])
 
 
 @pytest.fixture(scope="module")
 def obs(cfg):
-    env = VectorBeeEnv(cfg)
+    env = VectorBeeEnv(cfg.world)
     o = env.reset([1, 2])
     for _ in range(5):
-        o, *_ = env.step(np.zeros((2, cfg.env.bees), np.int64))
+        o, *_ = env.step(np.zeros((2, cfg.world.env.bees), np.int64))
     return obs_tensors(o)
 
 
 def encoder(cfg):
     torch.manual_seed(0)
-    return TaskAwareEncoder(cfg.pg.embed_dim, cfg.pg.heads, cfg.env.grid, cfg.pg).eval()
+    return TaskAwareEncoder(cfg.pg.embed_dim, cfg.pg.heads, cfg.world.env.grid, cfg.pg).eval()
 
 
 def test_shapes(cfg, obs):
     e = encoder(cfg)(obs)
-    A, K, d = 2 * cfg.env.bees, cfg.env.max_tasks, cfg.pg.embed_dim
+    A, K, d = 2 * cfg.world.env.bees, cfg.world.env.max_tasks, cfg.pg.embed_dim
     assert e.z.shape == (A, d) and e.h_bee.shape == (A, d)
     assert e.flowers.shape == (A, K, d) and e.dist.shape == (A, K)
     assert torch.isfinite(e.z).all()
@@ -48,7 +53,7 @@ def _permute(o: ObsTensors, perm) -> ObsTensors:
 
 def test_embedding_is_permutation_invariant(cfg, obs):
     enc = encoder(cfg)
-    perm = torch.from_numpy(np.random.default_rng(0).permutation(cfg.env.max_tasks))
+    perm = torch.from_numpy(np.random.default_rng(0).permutation(cfg.world.env.max_tasks))
     with torch.no_grad():
         a, b = enc(obs), enc(_permute(obs, perm))
     torch.testing.assert_close(a.z, b.z, atol=1e-5, rtol=1e-5)
@@ -88,7 +93,8 @@ def test_spatial_encoder_parts():
         [12, 12, 12, 12, 12.0]), atol=1e-6, rtol=0)
     # columns wrap: column 11 is next to column 0 on a 12-wide grid
     xy = torch.tensor([[[0.0, 0.0], [11.0, 0.0]]])
-    assert sp.distance_stats(xy, torch.ones(1, 2, dtype=torch.bool))[0, 0, 0] == pytest.approx(1 / 12)
+    stats = sp.distance_stats(xy, torch.ones(1, 2, dtype=torch.bool))
+    assert stats[0, 0, 0] == pytest.approx(1 / 12)
 
 
 def test_temporal_frequencies_are_log_spaced():

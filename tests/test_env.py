@@ -52,7 +52,7 @@ def test_failed_bees_terminate_and_never_come_back(tiny_cfg):
     gone = set()
     t = 0
     while env.agents:
-        _, _, term, trunc, infos = env.step({a: 0 for a in env.agents})
+        _, _, term, _, infos = env.step(dict.fromkeys(env.agents, 0))
         t += 1
         for agent, done in term.items():
             if done:
@@ -68,7 +68,7 @@ def test_failed_bees_terminate_and_never_come_back(tiny_cfg):
 def test_bad_actions_are_counted_not_raised(tiny_cfg):
     env = bee_sim.parallel_env(config=tiny_cfg)
     env.reset(seed=0)
-    actions = dict(zip(env.agents, ["harvest", 10**30, -3, 2.5]))
+    actions = dict(zip(env.agents, ["harvest", 10**30, -3, 2.5], strict=True))
     _, _, _, _, infos = env.step(actions)
     assert all(infos[a]["invalid"] for a in actions)
     assert env.score().invalid_actions == 4

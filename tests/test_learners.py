@@ -1,5 +1,6 @@
-"""The hierarchical learners: exact masking, the Double-DQN target, learning on a toy world,
-checkpoints (save -> load gives identical actions; bad files are one-line errors)."""
+"""The hierarchical learners: their config, exact masking, the Double-DQN target, learning on a
+toy world, checkpoints (save -> load gives identical actions; the shipped files of the first
+layout load; bad files are one-line errors)."""
 
 from __future__ import annotations
 
@@ -12,23 +13,90 @@ import pytest
 import torch
 
 from bee_agents import ddqn, pg
+from bee_agents.acting import LearnedPolicy
+from bee_agents.algos import REGISTRY, build_agent
+from bee_agents.checkpoint import VERSION, CheckpointError, save_checkpoint
+from bee_agents.config import (
+    ALGOS,
+    ConfigError,
+    LearnerConfig,
+    default_checkpoint,
+    from_record,
+    load_learner_config,
+)
 from bee_agents.encoders import obs_tensors
-from bee_agents.hierarchy import (GOAL_NOTHING, HARVEST_ASSIGNED, goal_mask, valid_sets,
-                                  worker_mask)
+from bee_agents.hierarchy import GOAL_NOTHING, HARVEST_ASSIGNED, goal_mask, valid_sets, worker_mask
 from bee_agents.loop import evaluate
-from bee_agents.policy import CheckpointError, LearnedPolicy, load_checkpoint, save_checkpoint
+from bee_agents.policy import load_checkpoint
+from bee_agents.train import run_training
 from bee_retask.net import build as build_retask
-from bee_sim.config import load_config
+from bee_sim.config import load_config, world_tree
+from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
 
 SMALL = ["ddqn.embed_dim=16", "ddqn.heads=2", "pg.embed_dim=16", "pg.heads=2",
          "retask_net.embed_dim=8", "retask_net.heads=2"]
+LEARNER_SECTIONS = ("ddqn", "pg", "training", "retask_net")
 
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config("tiny", SMALL)
+    return load_learner_config("tiny", SMALL)
+
+
+# ---------------------------------------------------------------------------- config
+
+def test_overrides_go_to_the_world_or_the_learners_by_their_first_key():
+    c = load_learner_config("tiny", ["env.horizon=30", "pg.embed_dim=16", "pg.heads=2",
+                                     "training.horizons=[40]"])
+    assert isinstance(c, LearnerConfig)
+    assert c.world == load_config("tiny", ["env.horizon=30"])
+    assert (c.pg.embed_dim, c.pg.heads, c.training.horizons) == (16, 2, (40,))
+    assert c.ddqn.embed_dim == 256 and c.agent("pg") is c.pg
+    assert c.replace(**{"env.grid": 8, "ddqn.batch": 7}).world.env.grid == 8
+    # the tiny learners' preset trains at the tiny world's horizon
+    assert load_learner_config("tiny", learners="learners_tiny").training.horizons == (40,)
+
+
+@pytest.mark.parametrize("override,message", [
+    ("nosuch.key=1", "--set: nosuch: unknown section"),
+    ("pg.nosuch=1", "--set: pg.nosuch: unknown key"),
+    ("pg.heads=5", "--set: pg.heads: must divide pg.embed_dim=64"),
+    ("ddqn.heads=3", "--set: ddqn.heads: must divide ddqn.embed_dim=256"),
+    ("retask_net.heads=3", "--set: retask_net.heads: must divide retask_net.embed_dim=32"),
+    ("ddqn.epsilon_end=1.0", "--set: ddqn.epsilon_end: expected <= ddqn.epsilon_start"),
+    ("training.keep=worst", "--set: training.keep: expected one of best, last"),
+    ("env.grid=2", "--set: env.grid: expected a value >= 3"),
+])
+def test_learner_config_mistakes_are_one_line_errors(override, message):
+    extra = ["ddqn.epsilon_start=0.5"] if override.startswith("ddqn.epsilon") else []
+    with pytest.raises(ConfigError) as err:
+        load_learner_config("tiny", [*extra, override])
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_a_learners_file_error_names_the_file(tmp_path):
+    bad = tmp_path / "learners_bad.yaml"
+    bad.write_text(f"extends: {load_learner_config().source}\npg:\n  gamma: 2\n")
+    with pytest.raises(ConfigError, match=f"^{bad.resolve()}: pg.gamma: expected a value <= 1"):
+        load_learner_config(learners=bad)
+    world_only = tmp_path / "learners_world.yaml"
+    world_only.write_text("env:\n  grid: 8\n")
+    with pytest.raises(ConfigError, match="env: unknown section"):
+        load_learner_config(learners=world_only)
+
+
+def test_the_config_record_round_trips_and_reads_the_first_layout(cfg):
+    assert from_record(cfg.to_dict()) == cfg
+    old = {**cfg.world.to_dict(), **cfg.learners_tree(),       # the one tree of version 1
+           "evaluation": {"horizons": [100], "scenarios": 1, "runs": 1, "seed": 0}}
+    del old["pg"]["act"]                                         # before pg.act existed
+    assert from_record(old) == cfg.replace(**{"pg.act": load_learner_config().pg.act})
+
+
+def test_every_learned_algorithm_has_its_section_and_its_network():
+    assert tuple(REGISTRY) == ALGOS == ("ddqn", "pg")
 
 
 def _wild(agent, seed):
@@ -42,8 +110,8 @@ def _wild(agent, seed):
 
 @pytest.mark.parametrize("algo", ["ddqn", "pg"])
 def test_masks_are_never_violated(cfg, algo):
-    agent = _wild(ddqn.DDQNAgent(cfg) if algo == "ddqn" else pg.PGAgent(cfg), 1)
-    env = VectorBeeEnv(cfg)
+    agent = _wild(build_agent(algo, cfg), 1)
+    env = VectorBeeEnv(cfg.world)
     obs = env.reset([3, 4, 5])
     rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
     done = False
@@ -67,7 +135,7 @@ def test_masks_are_never_violated(cfg, algo):
 
 
 def test_harvest_goal_is_masked_when_nothing_is_in_reach(cfg):
-    env = VectorBeeEnv(cfg)
+    env = VectorBeeEnv(cfg.world)
     o = obs_tensors(env.reset([0]))
     o.action_mask[:, 3:] = False
     gm = goal_mask(o, resource_aware=False)
@@ -88,8 +156,8 @@ def test_double_dqn_target_uses_online_argmax_and_target_value():
 
 def test_td_targets_wire_online_and_target_networks(cfg):
     torch.manual_seed(0)
-    online, target = ddqn.DDQNAgent(cfg), ddqn.DDQNAgent(cfg)
-    o = obs_tensors(VectorBeeEnv(cfg).reset([2]))
+    online, target = build_agent("ddqn", cfg), build_agent("ddqn", cfg)
+    o = obs_tensors(VectorBeeEnv(cfg.world).reset([2]))
     r, d = torch.ones(o.bee.shape[0]), torch.zeros(o.bee.shape[0])
     y_goal, y_work = ddqn.td_targets(online, target, o, r, d, 0.9)
     with torch.no_grad():
@@ -107,16 +175,16 @@ def test_td_targets_wire_online_and_target_networks(cfg):
 def test_tiny_pg_training_beats_random(tmp_path):
     """A clearly learnable toy: no failures, few flowers, short horizon. A few seconds of
     REINFORCE must beat the uniform random policy on held-out scenarios."""
-    from bee_agents.train import run_training
-    cfg = load_config("tiny", SMALL + [
-        "failures.fraction=0", "env.horizon=24", "training.horizons=[24]", "training.episodes=48", "training.envs=8",
-        "training.eval_every=16", "training.eval_scenarios=4", "retask_net.label_scenarios=1",
-        "retask_net.epochs=1", "pg.lr=0.01", "training.save_dtype=float32"])
+    cfg = load_learner_config("tiny", [
+        *SMALL, "failures.fraction=0", "env.horizon=24", "training.horizons=[24]",
+        "training.episodes=48", "training.envs=8", "training.eval_every=16",
+        "training.eval_scenarios=4", "retask_net.label_scenarios=1", "retask_net.epochs=1",
+        "pg.lr=0.01", "training.save_dtype=float32"])
     path = run_training("pg", cfg, out=tmp_path / "run", quiet=True)
     _, _, agent, retask, _ = load_checkpoint(path, "pg")
     seeds = list(range(9000, 9008))
-    learned = evaluate(cfg, LearnedPolicy(cfg, "pg", agent, retask), seeds)
-    rand = evaluate(cfg, make_policy("random", cfg, seed=0), seeds)
+    learned = evaluate(cfg.world, LearnedPolicy(cfg, "pg", agent, retask), seeds)
+    rand = evaluate(cfg.world, make_policy("random", cfg.world, seed=0), seeds)
     assert learned["reward"] > rand["reward"]
     assert learned["pollen"] > rand["pollen"]
     assert (tmp_path / "run" / "log.csv").is_file() and (tmp_path / "run" / "curve.png").is_file()
@@ -134,17 +202,17 @@ def test_tiny_pg_training_beats_random(tmp_path):
 def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
     cfg = cfg.replace(**{"training.save_dtype": dtype})
     torch.manual_seed(3)
-    agent = (ddqn.DDQNAgent if algo == "ddqn" else pg.PGAgent)(cfg).eval()
-    retask = build_retask(cfg).eval()
+    agent = build_agent(algo, cfg).eval()
+    retask = build_retask(cfg.retask_net).eval()
     path = save_checkpoint(tmp_path / f"{algo}.pt", algo, cfg, agent, retask, {"episodes": 0})
-    env = VectorBeeEnv(cfg)
+    env = VectorBeeEnv(cfg.world)
     obs = env.reset([11, 12])
-    p1 = make_policy(algo, cfg, seed=0, checkpoint=str(path))
-    p2 = make_policy(algo, cfg, seed=0, checkpoint=str(path))
-    other_seed = make_policy(algo, cfg, seed=5, checkpoint=str(path))
+    p1 = make_policy(algo, cfg.world, seed=0, checkpoint=str(path))
+    p2 = make_policy(algo, cfg.world, seed=0, checkpoint=str(path))
+    other_seed = make_policy(algo, cfg.world, seed=5, checkpoint=str(path))
     live = LearnedPolicy(cfg, algo, agent, retask)
     differs = False
-    for _ in range(cfg.env.horizon):
+    for _ in range(cfg.world.env.horizon):
         a1, c1 = p1.act(obs)
         a2, c2 = p2.act(obs)
         assert np.array_equal(a1, a2) and (c1 is None) == (c2 is None)
@@ -154,7 +222,7 @@ def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
         if dtype == "float32":
             assert np.array_equal(live.act(obs)[0], a1)
         # each bee's own slice gives that bee's action (the ROS 2 agent process)
-        for b, i in ((0, 2), (1, 0), (1, cfg.env.bees - 1)):
+        for b, i in ((0, 2), (1, 0), (1, cfg.world.env.bees - 1)):
             one = type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
                                for k, v in vars(obs).items()})
             assert p1.act(one)[0][0, 0] == a1[b, i]
@@ -164,35 +232,90 @@ def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
 
 
 def test_a_checkpoint_from_before_a_new_config_key_still_loads(cfg, tmp_path):
-    agent, retask = pg.PGAgent(cfg).eval(), build_retask(cfg).eval()
+    agent, retask = build_agent("pg", cfg).eval(), build_retask(cfg.retask_net).eval()
     path = save_checkpoint(tmp_path / "pg.pt", "pg", cfg, agent, retask, {})
     ck = torch.load(path, weights_only=True)
-    del ck["config"]["pg"]["act"]                 # written before pg.act existed
+    del ck["learners"]["pg"]["act"]               # written before pg.act existed
     torch.save(ck, path)
-    make_policy("pg", cfg, checkpoint=str(path))
-    ck["config"]["pg"]["no_such_key"] = 1          # but a key this code does not know is not
+    make_policy("pg", cfg.world, checkpoint=str(path))
+    ck["learners"]["pg"]["no_such_key"] = 1        # but a key this code does not know is not
     torch.save(ck, path)
     with pytest.raises(CheckpointError, match="no_such_key"):
-        make_policy("pg", cfg, checkpoint=str(path))
+        make_policy("pg", cfg.world, checkpoint=str(path))
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "pg"])
+def test_a_fresh_checkpoint_round_trips_in_the_new_layout(cfg, tmp_path, algo):
+    cfg = cfg.replace(**{"training.save_dtype": "float32"})
+    torch.manual_seed(4)
+    agent, retask = build_agent(algo, cfg).eval(), build_retask(cfg.retask_net).eval()
+    path = save_checkpoint(tmp_path / f"{algo}.pt", algo, cfg, agent, retask, {"episodes": 3})
+    ck = torch.load(path, weights_only=True)
+    assert ck["version"] == VERSION == 2 and "config" not in ck
+    assert ck["world"] == cfg.world.to_dict() and ck["learners"] == cfg.learners_tree()
+    got, loaded, agent2, retask2, meta = load_checkpoint(path, algo)
+    assert (got, loaded, meta) == (algo, cfg, {"episodes": 3})
+    for a, b in ((agent, agent2), (retask, retask2)):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "pg"])
+def test_the_shipped_checkpoints_of_the_first_layout_load(algo):
+    """checkpoints/<algo>.pt are version 1: the whole config in one tree. They load, with
+    their world and their learner sections split, and act in the default world."""
+    path = default_checkpoint(algo)
+    raw = torch.load(path, weights_only=True)
+    assert raw["version"] == 1 and "config" in raw and "world" not in raw
+    got, trained, _, _, meta = load_checkpoint(path, algo)
+    assert got == algo and meta["episodes"] > 0
+    assert trained.world.to_dict() == world_tree(raw["config"])
+    tree = trained.learners_tree()
+    for section in LEARNER_SECTIONS:   # every key it holds is read as written
+        assert {k: tree[section][k] for k in raw["config"][section]} == raw["config"][section]
+    assert trained.agent(algo).embed_dim == {"ddqn": 256, "pg": 64}[algo]
+    world = load_config(None, ["env.horizon=5"])
+    policy = make_policy(algo, world, seed=0, checkpoint=str(path))
+    assert policy.cfg.retask_net == trained.retask_net and policy.cfg.world == world
+    env = VectorBeeEnv(world)
+    obs, done = env.reset([1000001]), False
+    while not done:
+        obs, _, _, done, info = env.step(*policy.act(obs))
+        assert not info["invalid"].any()
+
+
+@pytest.mark.parametrize("algo,pollen,reward,hard", [("ddqn", 1109.0, 658.167647058824, 21),
+                                                     ("pg", 1028.0, 553.0500000000003, 16)])
+def test_the_shipped_checkpoints_score_what_they_always_scored(algo, pollen, reward, hard):
+    """`bee-sim episode --policy <algo> --seed 7 --horizon 100`, as the code of the first
+    checkpoint layout scored it (exactly: the same actions and claims at every step)."""
+    world = load_config(None, ["env.horizon=100"])
+    score = run_episode(world, make_policy(algo, world, seed=7), 7).score
+    assert (score.pollen, score.reward, score.hard_in_window) == (pollen, reward, hard)
 
 
 def test_bad_checkpoints_are_one_line_errors(cfg, tmp_path):
     with pytest.raises(CheckpointError, match="not found"):
-        make_policy("pg", cfg, checkpoint=str(tmp_path / "none.pt"))
+        make_policy("pg", cfg.world, checkpoint=str(tmp_path / "none.pt"))
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError) as err:
-        make_policy("ddqn", cfg, checkpoint=str(junk))
+        make_policy("ddqn", cfg.world, checkpoint=str(junk))
     assert "\n" not in str(err.value)
-    agent, retask = pg.PGAgent(cfg), build_retask(cfg)
+    agent, retask = build_agent("pg", cfg), build_retask(cfg.retask_net)
     path = save_checkpoint(tmp_path / "pg.pt", "pg", cfg, agent, retask, {})
     with pytest.raises(CheckpointError, match="holds a pg policy"):
-        make_policy("ddqn", cfg, checkpoint=str(path))
-    other = cfg.replace(**{"env.max_tasks": cfg.env.max_tasks + 1})
+        make_policy("ddqn", cfg.world, checkpoint=str(path))
+    other = cfg.world.replace(**{"env.max_tasks": cfg.world.env.max_tasks + 1})
     with pytest.raises(CheckpointError, match="max_tasks"):
         make_policy("pg", other, checkpoint=str(path))
     with pytest.raises(ValueError, match="learned"):
-        make_policy("greedy", cfg, checkpoint=str(path))
+        make_policy("greedy", cfg.world, checkpoint=str(path))
+    ck = torch.load(path, weights_only=True)
+    ck["version"] = 99
+    torch.save(ck, path)
+    with pytest.raises(CheckpointError, match="version 99, this code reads versions 1, 2"):
+        make_policy("pg", cfg.world, checkpoint=str(path))
 
 
 def test_greedy_and_random_do_not_import_torch():

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from bee_agents import ddqn, pg
+from bee_agents import ddqn
+from bee_agents.acting import LearnedPolicy, TraceCache
+from bee_agents.algos import build_agent
+from bee_agents.config import load_learner_config
 from bee_agents.encoders import obs_tensors
-from bee_agents.hierarchy import (HARVEST_ASSIGNED, goal_mask, masked, worker_blocks,
-                                  worker_mask)
-from bee_agents.policy import LearnedPolicy, TraceCache
+from bee_agents.hierarchy import HARVEST_ASSIGNED, goal_mask, masked, worker_blocks, worker_mask
 from bee_retask.features import pair_features
 from bee_retask.net import build as build_retask
 from bee_retask.net import claim_scores
-from bee_sim.config import load_config
 from bee_sim.core import HARVEST
 from bee_sim.vector_env import VectorBeeEnv
 
@@ -26,7 +26,7 @@ SMALL = ["ddqn.embed_dim=16", "ddqn.heads=2", "pg.embed_dim=16", "pg.heads=2",
 
 @pytest.fixture(autouse=True, scope="module")
 def one_thread():
-    """As make_learned runs the policies (several threads only wait on each other here)."""
+    """As make_ddqn and make_pg run the policies (several threads only wait on each other here)."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -35,12 +35,12 @@ def one_thread():
 
 def _random_agent(algo, cfg, seed):
     torch.manual_seed(seed)
-    agent = (ddqn.DDQNAgent if algo == "ddqn" else pg.PGAgent)(cfg).eval()
+    agent = build_agent(algo, cfg).eval()
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():   # spread-out values, so that every goal gets chosen
         for p in agent.parameters():
             p.add_(torch.randn(p.shape, generator=g) * 0.2)
-    return agent, build_retask(cfg).eval()
+    return agent, build_retask(cfg.retask_net).eval()
 
 
 def _reference(agent, retask, obs, cfg):
@@ -58,7 +58,7 @@ def _reference_claims(retask, obs, cfg):
     """The plain claim scores: all pair features, p_adopt of the eligible ones."""
     if not obs.orphan_mask.any():
         return None
-    feats, elig = pair_features(obs, cfg)
+    feats, elig = pair_features(obs, cfg.world, cfg.retask_net)
     claims = np.zeros(elig.shape)
     with torch.no_grad():
         claims[elig] = retask.p_adopt(torch.from_numpy(feats[elig])).double().numpy()
@@ -67,7 +67,7 @@ def _reference_claims(retask, obs, cfg):
 
 def _observations(cfg, seeds):
     """Batched observations of random play (failures make orphans), and per-bee slices."""
-    env = VectorBeeEnv(cfg)
+    env = VectorBeeEnv(cfg.world)
     obs, rng, done = env.reset(seeds), np.random.default_rng(0), False
     while not done:
         yield obs
@@ -90,14 +90,15 @@ def _same(got, want):
 @pytest.mark.parametrize("algo,dims", [("ddqn", SMALL), ("pg", SMALL), ("ddqn", [])])
 def test_fast_acting_gives_the_plain_actions_and_claims(algo, dims):
     # the argmax path (a PG samples by default: pg.act)
-    cfg = load_config("tiny", dims + ["failures.fraction=0.75", "env.horizon=20", "pg.act=mode"])
+    cfg = load_learner_config("tiny", [*dims, "failures.fraction=0.75", "env.horizon=20",
+                                       "pg.act=mode"])
     agent, retask = _random_agent(algo, cfg, 7)
     eager = LearnedPolicy(cfg, algo, agent, retask)
     fast = LearnedPolicy(cfg, algo, agent, retask, traced=True)
     # the one-bee calls really run traced (an eager fallback would pass vacuously)
     cache = fast.greedy.cache
     assert len(cache.traces) == 4 and all(t is not None for _, t in cache.traces.values())
-    assert len(cache.checked) == 3 + cfg.env.max_orphans and all(cache.checked.values())
+    assert len(cache.checked) == 3 + cfg.world.env.max_orphans and all(cache.checked.values())
     goals_seen, claimed = set(), 0
     for obs in _observations(cfg, [21, 22]):
         goals, *want = _reference(agent, retask, obs, cfg)
@@ -114,7 +115,7 @@ def test_fast_acting_gives_the_plain_actions_and_claims(algo, dims):
 
 
 def test_worker_blocks_are_the_full_scores():
-    cfg = load_config("tiny", SMALL)
+    cfg = load_learner_config("tiny", SMALL)
     agent, _ = _random_agent("ddqn", cfg, 3)
     obs = next(o for k, o in enumerate(_observations(cfg, [5, 6, 7])) if k == 10)
     o = obs_tensors(obs)
@@ -133,10 +134,11 @@ def test_worker_blocks_are_the_full_scores():
 
 
 def test_claim_scores_skip_only_what_is_not_claimable():
-    cfg = load_config("tiny", SMALL + ["failures.fraction=0.75"])
+    cfg = load_learner_config("tiny", [*SMALL, "failures.fraction=0.75"])
     _, retask = _random_agent("pg", cfg, 1)
     for obs in _observations(cfg, [8]):
-        got, want = claim_scores(retask, obs, cfg), _reference_claims(retask, obs, cfg)
+        got = claim_scores(retask, obs, cfg.world, cfg.retask_net)
+        want = _reference_claims(retask, obs, cfg)
         assert (got is None) == (want is None) and (got is None or np.array_equal(got, want))
 
 

@@ -3,25 +3,39 @@ capacity and energy, the oracle as an upper bound, the command line. Tiny scenar
 
 from __future__ import annotations
 
+import argparse
 import ast
+import importlib
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import hand_scenario
 
 from bee_sim.cli import main as bee_sim_main
 from bee_sim.config import load_config
 from bee_sim.core import HARVEST, World, generate
 from bee_sim.core.actions import GROOM_RECHARGE
 from bee_sim.episode import run_episode
-from bee_sim.milp import (MilpError, SolveOptions, bee_columns, candidates, execute, solve,
-                          solve_variants, without_failures)
+from bee_sim.milp import (
+    MilpError,
+    SolveOptions,
+    bee_columns,
+    candidates,
+    execute,
+    solve,
+    solve_variants,
+    without_failures,
+)
+from bee_sim.milp import command as milp_command
 from bee_sim.milp.solve import _CBC_BOUND, _CBC_RESULT
-from bee_sim.policies import POLICIES, make_policy
+from bee_sim.policies import make_policy, policy_names, takes_checkpoint
 
-from conftest import hand_scenario
-
+# the module: the package's attribute `solve` is the function
+milp_solve = importlib.import_module("bee_sim.milp.solve")
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ["cbc", "highs"]
 
@@ -58,7 +72,7 @@ def test_options_are_exactly_what_the_world_allows(tiny):
     cand = candidates(tiny, scenario, "paper")
     world = World(tiny, [without_failures(scenario)])
     opts = {(b, t): set() for b in range(scenario.n_bees) for t in range(scenario.horizon)}
-    for b, t, j in zip(cand.bee, cand.step, cand.flower):
+    for b, t, j in zip(cand.bee, cand.step, cand.flower, strict=True):
         opts[(b, t)].add(int(j))
     checked = 0
     while world.t < world.horizon:
@@ -199,12 +213,13 @@ def _policies(cfg):
     yield "greedy", make_policy("greedy", cfg)
     for s in range(3):
         yield f"random{s}", make_policy("random", cfg, seed=s)
-    for name in ("ddqn", "pg"):
-        if name in POLICIES:
+    for name in policy_names():
+        if takes_checkpoint(name):
             try:
-                yield name, make_policy(name, cfg)
-            except Exception:  # noqa: BLE001 - no checkpoint here: nothing to check
-                pass
+                policy = make_policy(name, cfg)
+            except Exception:  # noqa: BLE001 - no torch or no checkpoint here: nothing to check
+                continue
+            yield name, policy
 
 
 def test_no_policy_ever_beats_the_oracle(tiny):
@@ -224,8 +239,10 @@ def test_no_policy_ever_beats_the_oracle(tiny):
 def test_learned_policies_never_beat_the_oracle():
     """The checkpoints act on the default 12x12 world; a short horizon keeps this quick."""
     cfg = load_config(None, {"env.horizon": 40})
-    learned = []
-    for name in ("ddqn", "pg"):
+    learned, reason = [], "none registered"
+    for name in policy_names():
+        if not takes_checkpoint(name):
+            continue
         try:
             learned.append((name, make_policy(name, cfg)))
         except Exception as exc:  # noqa: BLE001 - no torch or no checkpoint here
@@ -272,15 +289,26 @@ def test_cbc_log_gives_the_bound_of_a_stopped_solve():
     assert abs(float(_CBC_BOUND.search(log).group(1))) == 8201.089
 
 
-def test_the_milp_imports_only_config_and_core():
+def test_the_milp_imports_only_the_world_library():
+    world = ("config", "core", "cliargs")
     for path in sorted((ROOT / "bee_sim" / "milp").glob("*.py")):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level == 2:
-                assert (node.module or "").split(".")[0] in ("config", "core"), path.name
+                assert (node.module or "").split(".")[0] in world, path.name
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 assert not node.module.startswith("bee_sim") or node.module.split(".")[1] in (
-                    "config", "core", "milp"), path.name
+                    *world, "milp"), path.name
+
+
+def test_the_milp_package_and_command_load_without_the_solver():
+    """PuLP is imported by the first solve: `bee-sim episode` and the world library do not
+    load it, and run where it is not installed."""
+    code = ("import sys, bee_sim.milp, bee_sim.milp.command, bee_sim.cli; "
+            "print(','.join(m for m in ('pulp', 'highspy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == ""
 
 
 # ---------------------------------------------------------------- the command line
@@ -306,16 +334,46 @@ def test_bee_sim_milp_errors_are_one_line_exit_2(args, needle, capsys):
     assert needle in err and len(err.splitlines()) == 1
 
 
+def test_the_milp_command_reads_a_recording_through_the_reader_it_is_given(tiny, tmp_path,
+                                                                        capsys):
+    """The command sits below the ROS 2 layer: the caller hands it `load_run`."""
+    run = tmp_path / "run.mcap"
+    run.write_bytes(b"")
+    asked = []
+
+    def load_run(path):
+        asked.append(path)
+        return generate(tiny, 3), tiny, {"policy": "greedy", "complete": False, "steps": 20,
+                                         "pollen": 73.0, "failures_lost": 1}
+
+    parser = argparse.ArgumentParser(prog="bee-sim")
+    milp_command.register(parser.add_subparsers(), load_run=load_run)
+    args = parser.parse_args(["milp", str(run), "--variants", "paper,static"])
+    assert args.func(args) == 0
+    assert asked == [str(run)]
+    out = capsys.readouterr().out
+    assert (f"recorded run: policy greedy (interrupted after 20 steps); 1 agents lost, pollen "
+            f"73.0 = {100 * 73 / 146.5:.1f}% of paper, {100 * 73 / 79.5:.1f}% of static") in out
+    # without a reader a recording is one line, exit 2
+    parser = argparse.ArgumentParser(prog="bee-sim")
+    milp_command.register(parser.add_subparsers())
+    args = parser.parse_args(["milp", str(run)])
+    assert milp_command.main_with_errors("milp", args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs the ROS 2 layer" in err[0]
+
+
 def _record(path: Path, cfg, seed: int) -> float:
     """A minimal recording: the scenario and the summary of an in-process greedy run."""
-    from bee_sim.ros import topics as T
+    # rclpy is optional (the callers skip without it): the ROS 2 layer is imported here
+    from bee_sim.ros import topics
     from bee_sim.ros.convert import scenario_to_msg, summary_msg
     from bee_sim.ros.recording import Recorder
     scenario = generate(cfg, seed)
     score = run_episode(cfg, make_policy("greedy", cfg), scenario=scenario).score
-    with Recorder(path, T.all_topics(cfg.env.bees)) as rec:
-        rec.write(T.SCENARIO.name, scenario_to_msg(scenario, cfg, "greedy"), 1)
-        rec.write(T.SUMMARY.name, summary_msg(score, seed, "greedy", True, 0, 0), 2)
+    with Recorder(path, topics.all_topics(cfg.env.bees)) as rec:
+        rec.write(topics.SCENARIO.name, scenario_to_msg(scenario, cfg, "greedy"), 1)
+        rec.write(topics.SUMMARY.name, summary_msg(score, seed, "greedy", True, 0, 0), 2)
     return score.pollen
 
 
@@ -337,8 +395,6 @@ def test_milp_of_a_recording_prints_the_run_as_percent_of_each_variant(tiny, tmp
 
 
 def test_a_solver_that_is_not_installed_is_a_one_line_error(monkeypatch, capsys):
-    import importlib
-    milp_solve = importlib.import_module("bee_sim.milp.solve")  # the module, not solve()
     monkeypatch.setattr(milp_solve, "solver_available", lambda name: False)
     assert bee_sim_main(["milp", "--config", "tiny", "--solver", "highs"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

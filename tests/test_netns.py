@@ -18,6 +18,7 @@ across hosts.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -128,10 +129,9 @@ class Net:
         self.stop_all()
         for ns in self.all_ns:
             for pid in sh("ip", "netns", "pids", ns, check=False).stdout.split():
-                try:  # only processes of this test can be in these namespaces
+                # only processes of this test can be in these namespaces
+                with contextlib.suppress(ProcessLookupError, ValueError):
                     os.kill(int(pid), signal.SIGKILL)
-                except (ProcessLookupError, ValueError):
-                    pass
             sh("ip", "netns", "del", ns, check=False)
 
 
@@ -218,7 +218,7 @@ def test_episode_across_namespaces_equals_in_process(net, tmp_path):
 
     # every observation went out over an agent host's veth and every action came back on it
     for h, bees in AGENT_HOSTS.items():
-        rx, tx = (a - b for a, b in zip(net.packets(h), before[h]))
+        rx, tx = (a - b for a, b in zip(net.packets(h), before[h], strict=True))
         assert rx >= HORIZON * len(bees) and tx >= HORIZON * len(bees), (h, rx, tx)
     for proc in agents:  # agents leave by themselves once the world has gone
         assert proc.wait(timeout=15) == 0

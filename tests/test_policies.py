@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import hand_scenario
 
-from bee_sim.core import (DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate)
+from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from conftest import hand_scenario
 
 
 @pytest.mark.parametrize("name", ["random", "greedy"])

@@ -23,21 +23,31 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("mcap")
 
-from bee_interfaces.msg import FailureEvent, StepRecord  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
-from mcap.writer import Writer as McapWriter  # noqa: E402
-from PIL import Image  # noqa: E402
+import rclpy
+import yaml
+from mcap.reader import make_reader
+from mcap.writer import Writer as McapWriter
+from mcap_ros2.reader import read_ros2_messages
+from PIL import Image
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
-from bee_sim.config import load_config  # noqa: E402
-from bee_sim.core import CAUSES, World, generate  # noqa: E402
-from bee_sim.core.claims import resolve_claims  # noqa: E402
-from bee_sim.episode import run_episode  # noqa: E402
-from bee_sim.policies import make_policy  # noqa: E402
-from bee_sim.ros import inspect_main, replay_main  # noqa: E402
-from bee_sim.ros import topics as T  # noqa: E402
-from bee_sim.ros.convert import observation_to_msg, scenario_to_msg, summary_msg  # noqa: E402
-from bee_sim.ros.recording import (Recorder, RecordingError, qos_from_yaml,  # noqa: E402
-                                   qos_to_yaml, read_recording)
+from bee_interfaces.msg import FailureEvent, StepRecord
+from bee_sim.config import load_config
+from bee_sim.core import CAUSES, World, generate
+from bee_sim.core.claims import resolve_claims
+from bee_sim.episode import run_episode
+from bee_sim.policies import make_policy
+from bee_sim.ros import inspect_main, replay_main, topics
+from bee_sim.ros.convert import observation_to_msg, scenario_to_msg, summary_msg
+from bee_sim.ros.recording import (
+    Recorder,
+    RecordingError,
+    qos_from_yaml,
+    qos_to_yaml,
+    read_recording,
+)
 
 SEED = 2          # tiny + greedy: two failures, seven adoptions
 T0 = 1_700_000_000_000_000_000
@@ -59,7 +69,7 @@ def record_episode(path: Path, cfg, seed: int = SEED, lose: dict[int, int] | Non
     policy.reset(seed)
     world = World(cfg, [scenario])
     counts: Counter = Counter()
-    with Recorder(path, T.all_topics(world.N), chunk_size=chunk_size) as rec:
+    with Recorder(path, topics.all_topics(world.N), chunk_size=chunk_size) as rec:
         def write(topic: str, msg, stamp: int) -> None:
             rec.write(topic, msg, stamp)
             counts[topic] += 1
@@ -68,11 +78,11 @@ def record_episode(path: Path, cfg, seed: int = SEED, lose: dict[int, int] | Non
             for i in np.flatnonzero(alive_before & ~world.alive[0]):
                 orphaned = [int(j) for j in np.flatnonzero((world.owner[0] == i)
                                                            & ~world.harvested[0])]
-                write(T.FAILURES.name, FailureEvent(step=world.t, bee=int(i),
-                                                    cause=CAUSES[world.cause[0, i]],
-                                                    orphaned=orphaned), stamp)
+                write(topics.FAILURES.name, FailureEvent(step=world.t, bee=int(i),
+                                                         cause=CAUSES[world.cause[0, i]],
+                                                         orphaned=orphaned), stamp)
 
-        write(T.SCENARIO.name, scenario_to_msg(scenario, cfg, "greedy"), T0)
+        write(topics.SCENARIO.name, scenario_to_msg(scenario, cfg, "greedy"), T0)
         failures(np.ones(world.N, bool), T0)
         while world.t < world.horizon:
             t = world.t
@@ -82,7 +92,7 @@ def record_episode(path: Path, cfg, seed: int = SEED, lose: dict[int, int] | Non
                 world.lose(0, [lose[t]])
                 failures(before, stamp)
             for i in np.flatnonzero(world.alive[0]):
-                write(T.observation(int(i)).name, observation_to_msg(world.obs, int(i), t),
+                write(topics.observation(int(i)).name, observation_to_msg(world.obs, int(i), t),
                       stamp)
             act, claims = policy.act(world.obs)
             before = world.alive[0].copy()
@@ -94,7 +104,7 @@ def record_episode(path: Path, cfg, seed: int = SEED, lose: dict[int, int] | Non
             slots = world.obs.orphan_ids[0].copy()
             res = world.end_step(pending, winners=winners)
             won = [] if winners is None else np.flatnonzero(winners[0] >= 0)
-            write(T.STEPS.name, StepRecord(
+            write(topics.STEPS.name, StepRecord(
                 step=t, actions=np.where(pending.acted[0], act[0], 0).astype(int).tolist(),
                 acted=pending.acted[0].tolist(),
                 adopted_flowers=[int(slots[o]) for o in won],
@@ -102,7 +112,7 @@ def record_episode(path: Path, cfg, seed: int = SEED, lose: dict[int, int] | Non
                 rewards=res.reward[0].astype(float).tolist()), stamp)
             failures(before, stamp)
         score = world.score(0)
-        write(T.SUMMARY.name, summary_msg(score, seed, "greedy", True, 0, 0),
+        write(topics.SUMMARY.name, summary_msg(score, seed, "greedy", True, 0, 0),
               T0 + (world.horizon + 1) * DT)
     return counts, score
 
@@ -133,7 +143,7 @@ def test_the_helper_plays_the_same_episode_as_run_episode(recorded, cfg):
     _, counts, score = recorded
     expected = run_episode(cfg, make_policy("greedy", cfg, SEED), seed=SEED).score
     assert score == expected
-    assert score.orphans_adopted > 0 and counts[T.FAILURES.name] > 0
+    assert score.orphans_adopted > 0 and counts[topics.FAILURES.name] > 0
 
 
 def test_plain_mcap_readers_see_a_rosbag2_style_file(recorded):
@@ -150,33 +160,32 @@ def test_plain_mcap_readers_see_a_rosbag2_style_file(recorded):
             qos = channel.metadata["offered_qos_profiles"]
             assert "reliability: reliable" in qos and "history: keep_last" in qos
         by_topic = {c.topic: c for c in summary.channels.values()}
-        scenario_schema = summary.schemas[by_topic[T.SCENARIO.name].schema_id]
+        scenario_schema = summary.schemas[by_topic[topics.SCENARIO.name].schema_id]
         text = scenario_schema.data.decode()
         assert text.startswith("# Everything an episode")
         assert "=" * 80 + "\nMSG: bee_interfaces/Flower\n" in text
-        assert "durability: transient_local" in by_topic[T.SCENARIO.name].metadata[
+        assert "durability: transient_local" in by_topic[topics.SCENARIO.name].metadata[
             "offered_qos_profiles"]
 
-    from mcap_ros2.reader import read_ros2_messages
     decoded = Counter(m.channel.topic for m in read_ros2_messages(str(path)))
     assert decoded == counts
-    steps = [m.ros_msg for m in read_ros2_messages(str(path), topics=[T.STEPS.name])]
+    steps = [m.ros_msg for m in read_ros2_messages(str(path), topics=[topics.STEPS.name])]
     assert [s.step for s in steps] == list(range(40))
 
 
 def test_qos_yaml_is_rosbag2s_and_reads_back():
-    import yaml
-    (profile,) = yaml.safe_load(qos_to_yaml(T.LOCKSTEP))
+    (profile,) = yaml.safe_load(qos_to_yaml(topics.LOCKSTEP))
     assert profile == {
         "history": "keep_last", "depth": 10, "reliability": "reliable",
         "durability": "volatile", "deadline": {"sec": 9223372036, "nsec": 854775807},
         "lifespan": {"sec": 9223372036, "nsec": 854775807}, "liveliness": "automatic",
         "liveliness_lease_duration": {"sec": 1, "nsec": 0},
         "avoid_ros_namespace_conventions": False}
-    back = qos_from_yaml(qos_to_yaml(T.LOCKSTEP))
+    back = qos_from_yaml(qos_to_yaml(topics.LOCKSTEP))
+    lockstep = topics.LOCKSTEP
     assert (back.depth, back.reliability, back.durability, back.liveliness) == (
-        T.LOCKSTEP.depth, T.LOCKSTEP.reliability, T.LOCKSTEP.durability, T.LOCKSTEP.liveliness)
-    assert back.liveliness_lease_duration == T.LOCKSTEP.liveliness_lease_duration
+        lockstep.depth, lockstep.reliability, lockstep.durability, lockstep.liveliness)
+    assert back.liveliness_lease_duration == lockstep.liveliness_lease_duration
     assert qos_from_yaml("not: [a list") is None
 
 
@@ -185,21 +194,21 @@ def test_read_recording_gives_the_counts_and_the_scenario(recorded, cfg):
     rec = read_recording(path)
     assert not rec.truncated
     assert {name: info.count for name, info in rec.topics.items() if info.count} == counts
-    assert rec.topics[T.STEPS.name].type == "bee_interfaces/msg/StepRecord"
+    assert rec.topics[topics.STEPS.name].type == "bee_interfaces/msg/StepRecord"
     scenario, rcfg = rec.scenario()
     expected = generate(cfg, SEED)
     assert scenario.to_dict() == expected.to_dict()
     assert rcfg.to_dict() == cfg.to_dict()
     assert json.loads(rec.summary().score_json) == json.loads(json.dumps(score.to_dict()))
     assert (rec.start_ns, rec.end_ns) == (T0, T0 + 41 * DT)
-    topic, msg, stamp = next(iter(rec.messages([T.STEPS.name])))
-    assert topic == T.STEPS.name and isinstance(msg, StepRecord) and stamp == T0 + DT
+    topic, msg, stamp = next(iter(rec.messages([topics.STEPS.name])))
+    assert topic == topics.STEPS.name and isinstance(msg, StepRecord) and stamp == T0 + DT
 
 
 # ---------------------------------------------------------------- truncation
 
 def test_a_cut_file_reads_up_to_its_last_whole_chunk(recorded, tmp_path):
-    path, counts, _ = recorded
+    path, _, _ = recorded
     data = path.read_bytes()
     full = sequence(read_recording(path))
     with open(path, "rb") as f:
@@ -234,14 +243,14 @@ def test_a_killed_recorder_keeps_its_finished_chunks(tmp_path):
     code = f"""
 import os, signal, sys
 sys.path.insert(0, {str(ROOT / 'tests')!r})
-from test_recording import T, record_episode
+from test_recording import record_episode, topics
 from bee_sim.config import load_config
 import bee_sim.ros.recording as r
 calls = {{"n": 0}}
 write = r.Recorder.write
 def dying_write(self, topic, msg, stamp_ns=None):
     write(self, topic, msg, stamp_ns)
-    if topic == T.STEPS.name:
+    if topic == topics.STEPS.name:
         calls["n"] += 1
         if calls["n"] == 25:
             os.kill(os.getpid(), signal.SIGKILL)
@@ -249,14 +258,14 @@ r.Recorder.write = dying_write
 record_episode({str(path)!r}, load_config("tiny"))
 """
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=60)
+                          timeout=60, check=False)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     rec = read_recording(path)
     assert rec.truncated and rec.summary() is None
     assert rec.scenario()[0].seed == SEED
-    assert 0 < rec.topics[T.STEPS.name].count <= 25
+    assert 0 < rec.topics[topics.STEPS.name].count <= 25
     out = subprocess.run([sys.executable, "-m", "bee_sim.ros.inspect_main", str(path)],
-                         capture_output=True, text=True, timeout=60)
+                         capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 0 and "no summary (the recording was cut)" in out.stdout
 
 
@@ -350,9 +359,9 @@ def test_replay_render_detects_a_score_that_does_not_match(recorded, tmp_path, c
     path, _, _ = recorded
     bad = tmp_path / "bad.mcap"
     src = read_recording(path)
-    with Recorder(bad, T.all_topics(4)) as rec:
+    with Recorder(bad, topics.all_topics(4)) as rec:
         for topic, data, stamp in src.raw_messages():
-            if topic == T.SUMMARY.name:
+            if topic == topics.SUMMARY.name:
                 msg = src.summary()
                 doc = json.loads(msg.score_json)
                 doc["pollen"] += 1.0
@@ -389,10 +398,6 @@ def test_replay_publishes_every_step_record(recorded, monkeypatch, rate, deep):
     so the subscriber takes a deeper queue (depth is no part of QoS matching); at a rate
     near real time (20 ms a step here) the contract's own QoS gets every message.
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
     path, counts, _ = recorded
     env = _ros_env(0 if deep else 2)
     for key in ("ROS_DOMAIN_ID", "FASTDDS_BUILTIN_TRANSPORTS"):
@@ -401,23 +406,24 @@ def test_replay_publishes_every_step_record(recorded, monkeypatch, rate, deep):
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = SingleThreadedExecutor(context=context)
     proc = None
-    got: dict[str, list] = {T.STEPS.name: [], T.SUMMARY.name: []}
+    got: dict[str, list] = {topics.STEPS.name: [], topics.SUMMARY.name: []}
     try:
         node = rclpy.create_node("test_replay_listener", context=context)
-        for topic in (T.STEPS, T.SUMMARY):
+        for topic in (topics.STEPS, topics.SUMMARY):
             qos = topic.qos
-            if deep and topic is T.STEPS:
+            if deep and topic is topics.STEPS:
                 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
             node.create_subscription(topic.msg_class(), topic.name,
                                      lambda m, name=topic.name: got[name].append(m), qos)
         executor.add_node(node)
         proc = subprocess.Popen(
             [sys.executable, "-m", "bee_sim.ros.replay_main", str(path), "--rate", rate,
-             "--topics", T.STEPS.name, T.SUMMARY.name, "--wait-subscribers", "8"],
+             "--topics", topics.STEPS.name, topics.SUMMARY.name, "--wait-subscribers", "8"],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and (len(got[T.STEPS.name]) < counts[T.STEPS.name]
-                                               or not got[T.SUMMARY.name]):
+        steps, summary = topics.STEPS.name, topics.SUMMARY.name
+        while time.monotonic() < deadline and (len(got[steps]) < counts[steps]
+                                               or not got[summary]):
             executor.spin_once(timeout_sec=0.05)
         _, err = proc.communicate(timeout=15)
     finally:
@@ -427,8 +433,8 @@ def test_replay_publishes_every_step_record(recorded, monkeypatch, rate, deep):
         executor.shutdown()
         rclpy.try_shutdown(context=context)
     assert proc.returncode == 0, err
-    assert [m.step for m in got[T.STEPS.name]] == list(range(counts[T.STEPS.name]))
-    assert got[T.SUMMARY.name][0].seed == SEED
+    assert [m.step for m in got[topics.STEPS.name]] == list(range(counts[topics.STEPS.name]))
+    assert got[topics.SUMMARY.name][0].seed == SEED
     assert "published 41 messages on 2 topics" in err
 
 
@@ -443,7 +449,7 @@ def test_replay_stops_quietly_on_ctrl_c(recorded):
         time.sleep(0.3)
         began = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=10)
         assert time.monotonic() - began < 2
     finally:
         if proc.poll() is None:

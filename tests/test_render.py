@@ -63,9 +63,9 @@ def ended(cfg):
     """A finished tiny episode that shows every kind of mark in a cell no bee covers."""
     for seed in range(30):
         w = final_world(cfg, seed)
-        bee_cells = set(zip(w.bee_row[0].tolist(), w.bee_col[0].tolist()))
+        bee_cells = set(zip(w.bee_row[0].tolist(), w.bee_col[0].tolist(), strict=True))
         free = np.array([(r, c) not in bee_cells for r, c in
-                         zip(w.flower_row[0].tolist(), w.flower_col[0].tolist())])
+                         zip(w.flower_row[0].tolist(), w.flower_col[0].tolist(), strict=True)])
         orphan = w.orphan_flags()[0]
         harvested = w.harvested[0]
         kinds = {
@@ -112,7 +112,7 @@ def test_png_is_an_rgb_image_of_the_frame_size(cfg, ended, tmp_path):
     assert width >= g * CELL and height > g * CELL      # grid plus header and legend
     x0, y0, _, _ = render.cell_box(w, 0, 0, cell=CELL)
     x1, y1, _, _ = render.cell_box(w, g - 1, g - 1, cell=CELL)
-    assert 0 <= x0 and x1 + CELL <= width and y0 > 0 and y1 + CELL < height
+    assert x0 >= 0 and x1 + CELL <= width and y0 > 0 and y1 + CELL < height
     small = render.draw(w, cell=CELL // 2)
     assert small.size[1] < height                        # the cell size scales the grid
 
@@ -138,7 +138,7 @@ def test_at_the_start_every_flower_is_purple(cfg, ended):
     w, _ = ended
     start = World(cfg, [w.scenarios[0]])
     img = render.draw(start, cell=CELL)
-    bee_cells = set(zip(start.bee_row[0].tolist(), start.bee_col[0].tolist()))
+    bee_cells = set(zip(start.bee_row[0].tolist(), start.bee_col[0].tolist(), strict=True))
     for j in range(start.M):
         rc = flower_cell(start, j)
         if rc not in bee_cells:
@@ -202,10 +202,11 @@ def test_the_header_changes_with_time(cfg, ended):
 
 def test_index_picks_the_scenario_of_a_batch(cfg):
     world = World(cfg, [generate(cfg, 0), generate(cfg, 1)])
-    cells0 = set(zip(world.flower_row[0].tolist(), world.flower_col[0].tolist()))
+    cells0 = set(zip(world.flower_row[0].tolist(), world.flower_col[0].tolist(), strict=True))
     bees = {(int(r), int(c)) for b in range(2)
-            for r, c in zip(world.bee_row[b], world.bee_col[b])}
-    only1 = [rc for rc in zip(world.flower_row[1].tolist(), world.flower_col[1].tolist())
+            for r, c in zip(world.bee_row[b], world.bee_col[b], strict=True)}
+    only1 = [rc for rc in zip(world.flower_row[1].tolist(), world.flower_col[1].tolist(),
+                              strict=True)
              if rc not in cells0 and rc not in bees]
     assert only1, "scenarios 0 and 1 should differ somewhere"
     rc = only1[0]

@@ -6,19 +6,20 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from bee_agents.config import load_learner_config
 from bee_retask.features import DIM, SLICES, pair_features
 from bee_retask.net import build, claim_scores
 from bee_retask.train import counterfactual_labels, fit
-from bee_sim.config import load_config
+from bee_sim.core.features import BeeFeature, FlowerFeature
 from bee_sim.vector_env import VectorBeeEnv
 
 
 def _cfg(*extra):
-    return load_config("tiny", ["retask_net.embed_dim=16", *extra])
+    return load_learner_config("tiny", ["retask_net.embed_dim=16", *extra])
 
 
 def _with_orphans(cfg):
-    env = VectorBeeEnv(cfg)
+    env = VectorBeeEnv(cfg.world)
     obs = env.reset([1, 2, 3, 4])
     while not obs.orphan_mask.any():
         obs, *_ = env.step(np.zeros(obs.bee.shape[:2], np.int64))
@@ -28,14 +29,14 @@ def _with_orphans(cfg):
 def test_pair_features():
     cfg = _cfg()
     obs = _with_orphans(cfg)
-    f, elig = pair_features(obs, cfg)
+    f, elig = pair_features(obs, cfg.world, cfg.retask_net)
     B, N, O = obs.orphan_mask.shape
     assert f.shape == (B, N, O, DIM) and elig.shape == (B, N, O)
-    assert not elig[obs.bee[..., 3] > 0].any()          # failed bees never claim
+    assert not elig[obs.bee[..., BeeFeature.TERMINATED] > 0].any()   # failed bees never claim
     assert (elig <= (obs.orphan_mask > 0)).all()
     path = f[..., SLICES["path"]]
     assert ((path[..., 2] > 0) & (path[..., 2] <= 1)).all()    # s_path = exp(-detour / 5)
-    reach = obs.orphans[..., 8] > 0
+    reach = obs.orphans[..., FlowerFeature.IN_REACH] > 0
     assert np.allclose(path[..., 2][reach & elig], 1.0)        # in reach now: no detour
 
 
@@ -47,8 +48,8 @@ def test_learns_a_synthetic_adoption_rule():
     X = rng.random((4000, DIM)).astype(np.float32)
     y = ((X[:, SLICES["path"]][:, 2] > 0.5) & (X[:, SLICES["context"]][:, 3] > 0.3))
     torch.manual_seed(0)
-    net = build(cfg)
-    hist = fit(net, X[:3000], y[:3000].astype(np.float32), cfg, epochs=25)
+    net = build(cfg.retask_net)
+    hist = fit(net, X[:3000], y[:3000].astype(np.float32), cfg.retask_net, epochs=25)
     with torch.no_grad():
         pred = (net.p_adopt(torch.from_numpy(X[3000:])) > 0.5).numpy()
     assert hist[-1] < hist[0]
@@ -59,14 +60,14 @@ def test_claims_are_probabilities_on_eligible_pairs_only():
     cfg = _cfg()
     obs = _with_orphans(cfg)
     torch.manual_seed(0)
-    scores = claim_scores(build(cfg).eval(), obs, cfg)
-    _, elig = pair_features(obs, cfg)
+    scores = claim_scores(build(cfg.retask_net).eval(), obs, cfg.world, cfg.retask_net)
+    _, elig = pair_features(obs, cfg.world, cfg.retask_net)
     assert scores.shape == obs.orphan_mask.shape
     assert ((scores >= 0) & (scores <= 1)).all() and (scores[~elig] == 0).all()
 
 
 def test_counterfactual_labels_are_binary():
     cfg = _cfg()
-    X, Y = counterfactual_labels(cfg, [5, 6])
+    X, Y = counterfactual_labels(cfg.world, cfg.retask_net, [5, 6])
     assert X.shape[0] == Y.shape[0] > 0 and X.shape[1] == DIM
     assert set(np.unique(Y)) <= {0.0, 1.0}

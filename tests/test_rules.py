@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bee_sim.core import (DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, in_reach)
 from conftest import hand_scenario
+
+from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, in_reach
 
 E_MAX = 2000
 

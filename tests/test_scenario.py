@@ -46,10 +46,10 @@ def test_defaults_match_the_paper(default_cfg):
     assert len(np.unique(s.bee_row)) == 10                       # distinct rows
     assert len(np.unique(s.flower_row * 12 + s.flower_col)) == 100  # distinct cells
     assert set(np.unique(s.priority)) <= {0.3, 0.6, 0.99}
-    assert 10 <= s.pollen.min() and s.pollen.max() <= 20
+    assert s.pollen.min() >= 10 and s.pollen.max() <= 20
     assert 1200 <= s.pollen.sum() <= 1800                         # about 1,500
     assert int(s.hard.sum()) == 30
-    assert np.all((0 <= s.t_min) & (s.t_min <= s.t_max) & (s.t_max < s.horizon))
+    assert np.all((s.t_min >= 0) & (s.t_min <= s.t_max) & (s.t_max < s.horizon))
 
 
 def test_reachable_assignment_gives_each_flower_to_a_bee_that_reaches_it(default_cfg):

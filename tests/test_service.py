@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -9,12 +11,21 @@ import time
 
 import numpy as np
 import pytest
+from ros_helpers import (
+    alive,
+    children_of,
+    cmdline,
+    ros_env,
+    run_world,
+    stop,
+    wait_for_line,
+    world_cmd,
+)
 
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from ros_helpers import (alive, children_of, cmdline, ros_env, run_world, stop, wait_for_line,
-                         world_cmd)
+from bee_sim.ros.recording import read_recording
 
 
 def in_process(preset: str, seed: int, *overrides: str):
@@ -62,13 +73,11 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
         time.sleep(0.5)
         victim = next(p for p in children_of(proc.pid) if "--bee 1" in cmdline(p))
         killed_at = time.monotonic()
-        import os
         os.kill(victim, signal.SIGKILL)
         lines = wait_for_line(proc, "bee 1 is lost", 20)
         noticed = time.monotonic() - killed_at
         assert noticed < 5.0, f"the world took {noticed:.1f} s to notice"
         assert proc.wait(timeout=60) == 0, lines
-        import json
         score = json.loads(summary.read_text())["score"]
         assert score["failures_lost"] == 1 and score["failures_stochastic"] == 0
         assert score["orphans"] > 0 and score["steps"] == 400
@@ -80,7 +89,6 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
 
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
-    from bee_sim.ros.recording import read_recording
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "cut.mcap"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
@@ -105,7 +113,6 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
     finally:
         stop(proc)
         for p in children_of(proc.pid):
-            import os
             os.kill(p, signal.SIGKILL)
 
 
@@ -153,21 +160,22 @@ def test_spoofed_stale_and_malformed_actions_are_rejected_and_never_applied(tmp_
 
 def test_bad_config_is_one_line_before_anything_starts(tmp_path):
     proc = subprocess.run(world_cmd("--set", "env.grid=abc"), env=ros_env(), capture_output=True,
-                          text=True, timeout=30)
+                          text=True, timeout=30, check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "world: error: --set: env.grid: expected an integer, got 'abc'"
 
 
 def test_ros2_run_resolves_through_the_ament_index():
-    proc = subprocess.run(["ros2", "run", "bee_sim", "no_such_exe"], capture_output=True, text=True)
+    proc = subprocess.run(["ros2", "run", "bee_sim", "no_such_exe"], capture_output=True,
+                          text=True, check=False)
     assert proc.returncode == 1 and "No executable found: 'no_such_exe'" in proc.stderr
     assert "world" in proc.stderr and "agent" in proc.stderr
-    proc = subprocess.run(["ros2", "run", "no_such_pkg", "x"], capture_output=True, text=True)
+    proc = subprocess.run(["ros2", "run", "no_such_pkg", "x"], capture_output=True, text=True,
+                          check=False)
     assert proc.returncode == 1 and "Package 'no_such_pkg' not found" in proc.stderr
 
 
 def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
-    from bee_sim.ros.recording import read_recording
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "run.mcap"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "100",
@@ -190,8 +198,6 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
 
 
 def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
-    import json
-    import os
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     summary = tmp_path / "s.json"
     # lockstep, and a horizon long enough that the first failure comes after the kill

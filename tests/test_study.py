@@ -1,19 +1,23 @@
 """The evaluation study: the experiment file, cells, cache and resume, tables, p-values and
-the figure, on a tiny world (two horizons, two scenarios, two runs)."""
+the figure, the run folder and publishing, on a tiny world (two horizons, two scenarios, two
+runs)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pulp
 import pytest
 from PIL import Image
+from scipy.stats import ranksums
 
 from bee_sim.cli import main as bee_sim_main
-from bee_sim.config import ConfigError
-from bee_sim.study.cells import Cell, run_cell
+from bee_sim.config import ConfigError, config_dir
+from bee_sim.study.cells import Cell, cell_key, run_cell
 from bee_sim.study.runner import run_study
 from bee_sim.study.spec import load_experiment
 from bee_sim.study.stats import Cells, ranksum_p
@@ -43,8 +47,16 @@ workers: 1
 
 def write_exp(tmp_path: Path, text: str = TINY, **fmt) -> Path:
     path = tmp_path / "exp.yaml"
-    path.write_text(text.format(out=tmp_path / "results", **fmt))
+    path.write_text(text.format(out=run_folder(tmp_path), **fmt))
     return path
+
+
+def run_folder(tmp_path: Path) -> Path:
+    return tmp_path / "runs" / "study" / "tiny"
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(path.read_text().splitlines()))
 
 
 # ---------------------------------------------------------------- the experiment file
@@ -59,6 +71,7 @@ def test_the_shipped_experiment_is_the_papers_protocol():
     cfg = exp.env(300)
     assert cfg.flowers.hard_fraction == 1.0 and cfg.env.horizon == 300
     assert exp.figures == ("pollen",)
+    assert exp.out == "runs/study/paper"      # a run folder (ignored by git), not results/
 
 
 @pytest.mark.parametrize("change, needle", [
@@ -73,7 +86,7 @@ def test_the_shipped_experiment_is_the_papers_protocol():
 ])
 def test_bad_experiment_files_are_one_line_errors(tmp_path, change, needle):
     key = change.split(":")[0]
-    text = TINY.format(out=tmp_path / "results")
+    text = TINY.format(out=run_folder(tmp_path))
     lines = [ln for ln in text.splitlines() if not ln.startswith(key + ":")]
     path = tmp_path / "exp.yaml"
     path.write_text("\n".join(lines) + "\n" + change + "\n")
@@ -113,7 +126,7 @@ def test_a_policy_cell_reseeds_each_run_and_keeps_scenarios_fixed(tmp_path):
 
 def test_the_study_writes_tables_pvalues_figures_and_resumes(tmp_path, capsys):
     path = write_exp(tmp_path)
-    out = tmp_path / "results"
+    out = run_folder(tmp_path)
     assert bee_sim_main(["evaluate", "--config", str(path), "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "Table 6" in printed and "pollen Greedy" in printed
@@ -128,17 +141,17 @@ def test_the_study_writes_tables_pvalues_figures_and_resumes(tmp_path, capsys):
     meta = json.loads((out / "study.json").read_text())
     assert meta["cells_run"] == 6 and meta["cells_cached"] == 0 and "ddqn" in meta["skipped"]
 
-    rows = list(csv.DictReader(open(out / "instances.csv")))
+    rows = read_csv(out / "instances.csv")
     assert len(rows) == 2 * (2 * 2 * 2 + 3 * 2)   # T x (policies x scen x runs + milp x scen)
     oracle = {(r["horizon"], r["scenario"]): float(r["pollen"]) for r in rows
               if r["model"] == "milp_oracle"}
     for r in rows:
         if r["model"] in ("random", "greedy", "milp_static"):
             assert float(r["pollen"]) <= oracle[(r["horizon"], r["scenario"])]
-    solves = list(csv.DictReader(open(out / "milp_solves.csv")))
+    solves = read_csv(out / "milp_solves.csv")
     assert solves and all(s["status"] == "optimal" and s["matches"] == "True" for s in solves)
 
-    pvals = list(csv.DictReader(open(out / "table6_pvalues.csv")))
+    pvals = read_csv(out / "table6_pvalues.csv")
     assert {(p["model_a"], p["model_b"]) for p in pvals} == {("random", "greedy")}
     assert all(0 <= float(p["p"]) <= 1 for p in pvals)
 
@@ -159,9 +172,9 @@ def test_cells_run_in_parallel_workers_give_the_same_records(tmp_path):
     exp = load_experiment(write_exp(tmp_path), ["horizons=[20]", "models=[random, milp_oracle]"])
     one = run_study(exp, tmp_path / "a", workers=1, log=None)
     two = run_study(exp, tmp_path / "b", workers=2, log=None)
-    key = lambda r: (r["model"], r["scenario"], r["run"])  # noqa: E731
-    strip = lambda rs: sorted(({k: v for k, v in r.items() if k not in ("solve_s",)}  # noqa: E731
-                               for r in rs), key=key)
+    key = lambda r: (r["model"], r["scenario"], r["run"])
+    strip = lambda rs: sorted(({k: v for k, v in r.items() if k != "solve_s"} for r in rs),
+                              key=key)
     assert two.workers == 2 and strip(one.records) == strip(two.records)
 
 
@@ -194,7 +207,6 @@ def test_tables_show_mean_std_bold_dagger_and_percent_of_milp():
 
 
 def test_ranksum_p_is_scipys_two_sided_test():
-    from scipy.stats import ranksums
     a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([3.5, 5.0, 6.0, 7.0])
     assert ranksum_p(a, b) == pytest.approx(ranksums(a, b).pvalue)
     assert ranksum_p(np.ones(3), np.ones(3)) == 1.0
@@ -202,9 +214,63 @@ def test_ranksum_p_is_scipys_two_sided_test():
 
 def test_a_solver_that_is_not_installed_stops_the_study_before_any_cell(tmp_path, monkeypatch,
                                                                       capsys):
-    import bee_sim.milp as milp
-    monkeypatch.setattr(milp, "solver_available", lambda name: False)
+    monkeypatch.setattr(pulp.PULP_CBC_CMD, "available", lambda self: False)
     assert bee_sim_main(["evaluate", "--config", str(write_exp(tmp_path)), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "milp.solver: cbc is not available here" in err[0]
-    assert not list((tmp_path / "results" / "cells").glob("*.json"))
+    assert not list((run_folder(tmp_path) / "cells").glob("*.json"))
+
+
+# ---------------------------------------------------------------- run folder and publishing
+
+SMALL = ["models=[greedy, milp_paper]", "horizons=[20]", "scenarios=1", "runs=1",
+         "figures=[pollen]", "recordings=[]"]
+
+
+def test_results_are_published_to_results_only_on_request(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    path = str(write_exp(tmp_path))
+    run = run_folder(tmp_path)
+    argv = ["evaluate", "--config", path, "--quiet"] + [a for s in SMALL for a in ("--set", s)]
+    assert bee_sim_main(argv) == 0
+    assert (run / "table6.md").is_file() and list((run / "cells").glob("*.json"))
+    assert not (tmp_path / "results").exists()          # nothing published without --publish
+
+    assert bee_sim_main([*argv, "--publish"]) == 0      # default: results/<name>/
+    assert "published" in capsys.readouterr().out
+    published = tmp_path / "results" / "tiny"
+    made = {f.name for f in run.iterdir() if f.is_file()}
+    assert {f.name for f in published.iterdir()} == made     # every result, no cell cache
+    assert {"table6.md", "instances.csv", "figure3.png", "report.md", "study.json"} <= made
+    for name in made:
+        assert (published / name).read_bytes() == (run / name).read_bytes()
+
+    other = tmp_path / "elsewhere"
+    assert bee_sim_main([*argv, "--publish", str(other)]) == 0
+    assert {f.name for f in other.iterdir()} == made
+
+
+def test_a_greedy_cells_key_follows_the_world_config_not_the_learners(tmp_path, monkeypatch):
+    """The cache key holds what decides a cell: a learner setting (config/learners.yaml)
+    decides no greedy or MILP cell, a world setting does."""
+    exp_path = write_exp(tmp_path)
+    keys = {}
+
+    def key(tag, edit=None):
+        cfgs = tmp_path / tag
+        shutil.copytree(config_dir(), cfgs)
+        if edit:
+            name, old, new = edit
+            text = (cfgs / name).read_text()
+            assert old in text
+            (cfgs / name).write_text(text.replace(old, new, 1))
+        monkeypatch.setenv("BEE_SIM_CONFIG_DIR", str(cfgs))
+        exp = load_experiment(exp_path)
+        keys[tag] = {m: cell_key(exp, Cell(m, 20)) for m in ("greedy", "milp")}
+
+    key("shipped")
+    key("learner", ("learners.yaml", "lr_goal: 1.0e-3", "lr_goal: 5.0e-4"))
+    key("world", ("default.yaml", "capacity: 100", "capacity: 90"))
+    assert keys["learner"] == keys["shipped"]
+    assert keys["world"]["greedy"] != keys["shipped"]["greedy"]
+    assert keys["world"]["milp"] != keys["shipped"]["milp"]

@@ -1,17 +1,20 @@
 """What a harvest gives, by when it happens: the one definition of the time-window rule.
 
-Times may be in steps or in fractions of T, as long as t, t_min and t_max share the unit.
+Times may be in steps or in fractions of T, as long as t, t_min and t_max share the unit;
+each argument is a scalar or an array (they broadcast).
 The world, the MILP's candidate harvests and the greedy policy all ask these two functions.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
 from ..config import FlowerConfig
 
 
-def share(t, t_min, t_max, hard, flowers: FlowerConfig) -> np.ndarray:
+def share(t: Any, t_min: Any, t_max: Any, hard: Any, flowers: FlowerConfig) -> np.ndarray:
     """The share of a flower's pollen (and of its harvest reward) that a harvest at t gives:
     1 inside [t_min, t_max]; outside it, 0 for a hard flower, and for a soft one
     `soft_early_yield` before the window (it has not bloomed) or `soft_late_yield` after it."""
@@ -20,8 +23,9 @@ def share(t, t_min, t_max, hard, flowers: FlowerConfig) -> np.ndarray:
         early, flowers.soft_early_yield, flowers.soft_late_yield)))
 
 
-def not_to_pass_up(t, t_min, t_max, hard, flowers: FlowerConfig) -> np.ndarray:
+def not_to_pass_up(t: Any, t_min: Any, t_max: Any, hard: Any,
+                   flowers: FlowerConfig) -> np.ndarray:
     """A harvest worth taking now, because waiting cannot give more: inside the window, or
     after it with a share left (the missed-harvest penalty; greedy's targets)."""
     inside = (t_min <= t) & (t <= t_max)
-    return inside | ((t > t_max) & (share(t, t_min, t_max, hard, flowers) > 0))
+    return np.asarray(inside | ((t > t_max) & (share(t, t_min, t_max, hard, flowers) > 0)))

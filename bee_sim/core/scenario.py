@@ -48,7 +48,8 @@ class Scenario:
 
     def unreachable(self) -> np.ndarray:
         """Flowers that no bee's row can ever reach (they still belong to some task set)."""
-        return ~row_reaches(self.bee_row[:, None], self.flower_row[None, :]).any(axis=0)
+        return np.asarray(~row_reaches(self.bee_row[:, None],
+                                       self.flower_row[None, :]).any(axis=0))
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"version": SCENARIO_VERSION}
@@ -58,13 +59,13 @@ class Scenario:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
+    def from_dict(cls, data: dict[str, Any]) -> Scenario:
         data = dict(data)
         version = data.pop("version", None)
         if version != SCENARIO_VERSION:
             raise ValueError(f"scenario version {version!r}, expected {SCENARIO_VERSION}")
         kinds = {"pollen": np.float64, "priority": np.float64, "hard": bool}
-        values = {}
+        values: dict[str, Any] = {}
         for f in fields(cls):
             if f.name not in data:
                 raise ValueError(f"scenario: missing field {f.name!r}")
@@ -75,12 +76,12 @@ class Scenario:
         scenario.check()
         return scenario
 
-    def save(self, path: str | os.PathLike) -> None:
+    def save(self, path: str | os.PathLike[str]) -> None:
         with open(path, "w") as fh:
             json.dump(self.to_dict(), fh)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Scenario":
+    def load(cls, path: str | os.PathLike[str]) -> Scenario:
         with open(path) as fh:
             return cls.from_dict(json.load(fh))
 
@@ -97,14 +98,15 @@ class Scenario:
                                  f"expected ({n},)")
         cells = self.flower_row * g + self.flower_col
         checks = [
-            ("flower positions lie on the grid", np.all((self.flower_row >= 0) & (self.flower_row < g)
-                                                      & (self.flower_col >= 0) & (self.flower_col < g))),
+            ("flower positions lie on the grid",
+             np.all((self.flower_row >= 0) & (self.flower_row < g)
+                    & (self.flower_col >= 0) & (self.flower_col < g))),
             ("flowers sit on distinct cells", len(np.unique(cells)) == m),
             ("bees start on the grid", np.all((self.bee_row >= 0) & (self.bee_row < g)
                                               & (self.bee_col >= 0) & (self.bee_col < g))),
             ("bees start on distinct rows", len(np.unique(self.bee_row)) == n),
             ("every flower belongs to a bee", np.all((self.owner >= 0) & (self.owner < n))),
-            ("windows are ordered inside the horizon", np.all((0 <= self.t_min)
+            ("windows are ordered inside the horizon", np.all((self.t_min >= 0)
                                                               & (self.t_min <= self.t_max)
                                                               & (self.t_max < self.horizon))),
             ("pollen is not negative", np.all(self.pollen >= 0)),
@@ -135,12 +137,12 @@ def generate(cfg: Config, seed: int) -> Scenario:
     t_max = np.minimum(np.floor((start + length) * horizon).astype(np.int64), horizon - 1)
     t_max = np.maximum(t_max, t_min)
     hard = np.zeros(m, dtype=bool)
-    hard[rng.choice(m, size=int(round(fl.hard_fraction * m)), replace=False)] = True
+    hard[rng.choice(m, size=round(fl.hard_fraction * m), replace=False)] = True
 
     owner = _assign(e.assignment, bee_row, flower_row, rng)
 
     fail_step = np.full(n, NO_FAILURE, dtype=np.int64)
-    failing = rng.choice(n, size=int(round(fa.fraction * n)), replace=False)
+    failing = rng.choice(n, size=round(fa.fraction * n), replace=False)
     lo = int(np.floor(fa.onset[0] * horizon))
     hi = max(lo, int(np.floor(fa.onset[1] * horizon)))
     onset = rng.integers(lo, hi + 1, size=len(failing))

@@ -57,18 +57,19 @@ class Score:
     def summary(self) -> str:
         """A few human lines, as the command line prints them."""
         per = ", ".join(f"{p:g}: {h}/{a}" for p, h, a in
-                        zip(self.priorities, self.priority_harvested, self.priority_available))
+                        zip(self.priorities, self.priority_harvested, self.priority_available,
+                            strict=True))
         return "\n".join([
-            f"pollen      {self.pollen:.1f} of {self.pollen_available:.0f} "
-            f"({self.efficiency:.1f}% efficiency, {self.pollen_lost:.1f} lost to overflow)",
-            f"flowers     {self.flowers} of {self.flowers_total} harvested "
-            f"(by priority {per}; {self.unreachable} unreachable)",
-            f"HD%         {self.hd_percent:.1f} ({self.hard_in_window} of {self.hard_total} "
-            f"hard flowers in window; {self.late_harvests} late attempts)",
-            f"failures    {self.failures} (stochastic {self.failures_stochastic}, energy "
-            f"{self.failures_energy}, lost {self.failures_lost})",
-            f"orphans     {self.orphans} tasks orphaned, {self.orphans_adopted} adopted, "
-            f"{self.orphans_harvested} of those harvested",
-            f"actions     {self.invalid_actions} invalid; {self.steps} steps; "
-            f"reward {self.reward:.1f}",
+            (f"pollen      {self.pollen:.1f} of {self.pollen_available:.0f} "
+             f"({self.efficiency:.1f}% efficiency, {self.pollen_lost:.1f} lost to overflow)"),
+            (f"flowers     {self.flowers} of {self.flowers_total} harvested "
+             f"(by priority {per}; {self.unreachable} unreachable)"),
+            (f"HD%         {self.hd_percent:.1f} ({self.hard_in_window} of {self.hard_total} "
+             f"hard flowers in window; {self.late_harvests} late attempts)"),
+            (f"failures    {self.failures} (stochastic {self.failures_stochastic}, energy "
+             f"{self.failures_energy}, lost {self.failures_lost})"),
+            (f"orphans     {self.orphans} tasks orphaned, {self.orphans_adopted} adopted, "
+             f"{self.orphans_harvested} of those harvested"),
+            (f"actions     {self.invalid_actions} invalid; {self.steps} steps; "
+             f"reward {self.reward:.1f}"),
         ])

@@ -19,8 +19,8 @@ Order of one step t (the bees act at their step-t positions, then move):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -28,14 +28,13 @@ from ..config import Config
 from . import harvest
 from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
 from .claims import NO_WINNER, resolve_claims
+from .features import BEE_FEATURES, FLOWER_FEATURES, BeeFeature, FlowerFeature
 from .reach import in_reach
 from .scenario import Scenario
 from .score import Score
 
-BEE_FEATURES = ("x", "y", "load", "terminated", "energy", "time")
-FLOWER_FEATURES = ("x", "y", "harvested", "t_min", "t_max", "priority", "hard", "urgency",
-                   "in_reach")
-_HARVESTED, _T_MAX, _URGENCY, _IN_REACH = 2, 4, 7, 8
+_HARVESTED, _T_MAX = FlowerFeature.HARVESTED, FlowerFeature.T_MAX
+_URGENCY, _IN_REACH = FlowerFeature.URGENCY, FlowerFeature.IN_REACH
 
 CAUSE_NONE, CAUSE_STOCHASTIC, CAUSE_ENERGY, CAUSE_LOST = 0, 1, 2, 3
 CAUSES = ("none", "stochastic", "energy", "lost")
@@ -100,7 +99,8 @@ class World:
         self.grid, self.horizon = first.grid, first.horizon
         self.K, self.O = cfg.env.max_tasks, cfg.env.max_orphans
         self.n_actions = n_actions(self.K)
-        stack = lambda name: np.stack([getattr(s, name) for s in scenarios])  # noqa: E731
+        def stack(name: str) -> np.ndarray:
+            return np.stack([getattr(s, name) for s in scenarios])
         self.flower_row, self.flower_col = stack("flower_row"), stack("flower_col")
         self.pollen, self.priority = stack("pollen"), stack("priority")
         self.t_min, self.t_max, self.hard = stack("t_min"), stack("t_max"), stack("hard")
@@ -118,12 +118,12 @@ class World:
         # Static flower features, per flower; gathered into slots at reset and on adoption.
         g1 = max(self.grid - 1, 1)
         self._flower_static = np.zeros((self.B, self.M, len(FLOWER_FEATURES)), np.float32)
-        self._flower_static[..., 0] = self.flower_col / g1
-        self._flower_static[..., 1] = self.flower_row / g1
-        self._flower_static[..., 3] = self.t_min / self.horizon
-        self._flower_static[..., 4] = self.t_max / self.horizon
-        self._flower_static[..., 5] = self.priority
-        self._flower_static[..., 6] = self.hard
+        self._flower_static[..., FlowerFeature.X] = self.flower_col / g1
+        self._flower_static[..., FlowerFeature.Y] = self.flower_row / g1
+        self._flower_static[..., FlowerFeature.T_MIN] = self.t_min / self.horizon
+        self._flower_static[..., FlowerFeature.T_MAX] = self.t_max / self.horizon
+        self._flower_static[..., FlowerFeature.PRIORITY] = self.priority
+        self._flower_static[..., FlowerFeature.HARD] = self.hard
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -152,7 +152,10 @@ class World:
                 if self.n_tasks[bi, i] >= K:
                     raise ValueError(f"scenario {self.scenarios[bi].seed}: bee {i} holds more "
                                      f"than env.max_tasks={K} flowers; raise env.max_tasks")
-                sb.append(bi), sn.append(i), sk.append(self.n_tasks[bi, i]), sj.append(j)
+                sb.append(bi)
+                sn.append(i)
+                sk.append(self.n_tasks[bi, i])
+                sj.append(j)
                 self.n_tasks[bi, i] += 1
         self._put_slots(np.array(sb, np.int64), np.array(sn, np.int64),
                         np.array(sk, np.int64), np.array(sj, np.int64))
@@ -216,7 +219,7 @@ class World:
         """Apply one timestep. `actions` (B, N) ints; `claims` (B, N, O) scores or None."""
         return self.end_step(self.begin_step(actions), claims=claims)
 
-    def begin_step(self, actions: np.ndarray) -> "PendingStep":
+    def begin_step(self, actions: np.ndarray) -> PendingStep:
         """Phases 1-3 of a step: actions, energy, rewards, energy failures.
 
         A distributed world stops here to have the orphan claims settled elsewhere (by the
@@ -308,7 +311,7 @@ class World:
         `resolve_claims` needs them, between `begin_step` and `end_step`."""
         return self.alive.copy(), self.obs.orphan_mask[:, 0, :] > 0
 
-    def end_step(self, pending: "PendingStep", claims: np.ndarray | None = None,
+    def end_step(self, pending: PendingStep, claims: np.ndarray | None = None,
                  winners: np.ndarray | None = None) -> StepResult:
         """Phases 4-7: adopt orphans (from claims, or winners already resolved), move, observe.
 
@@ -376,7 +379,7 @@ class World:
             raise ValueError("winners name a bee that may not adopt, or a slot with no orphan")
         adopted = np.zeros((B, N), dtype=np.int64)
         put: list[tuple[int, int, int, int]] = []
-        for bi, o in zip(*np.nonzero(winners != NO_WINNER)):
+        for bi, o in zip(*np.nonzero(winners != NO_WINNER), strict=True):
             i, j = winners[bi, o], self.obs.orphan_ids[bi, o]
             if self.n_tasks[bi, i] >= self.K:
                 self.stats["claims_rejected"][bi] += 1
@@ -388,7 +391,7 @@ class World:
             adopted[bi, i] += 1
             self.stats["orphans_adopted"][bi] += 1
         if put:
-            self._put_slots(*(np.array(col, dtype=np.int64) for col in zip(*put)))
+            self._put_slots(*(np.array(col, dtype=np.int64) for col in zip(*put, strict=True)))
             self._any_orphans = bool(self.orphan_flags().any())
         return adopted
 
@@ -429,12 +432,12 @@ class World:
         orphan_ids, orphans, orphan_mask = self._orphan_list()
 
         bee = np.empty((B, N, len(BEE_FEATURES)))
-        bee[..., 0] = self.bee_col
-        bee[..., 1] = self.bee_row
-        bee[..., 2] = self.load
-        bee[..., 3] = dead
-        bee[..., 4] = self.energy
-        bee[..., 5] = t
+        bee[..., BeeFeature.X] = self.bee_col
+        bee[..., BeeFeature.Y] = self.bee_row
+        bee[..., BeeFeature.LOAD] = self.load
+        bee[..., BeeFeature.TERMINATED] = dead
+        bee[..., BeeFeature.ENERGY] = self.energy
+        bee[..., BeeFeature.TIME] = t
         bee = (bee / self._bee_scale).astype(np.float32)  # divide in float64: exact rounding
         return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
                            orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,

@@ -3,7 +3,10 @@
     from bee_sim.milp import solve_variants, SolveOptions
     results = solve_variants(cfg, scenario, ("paper", "oracle", "static"))
 
-This package imports only `bee_sim.config` and `bee_sim.core` (tests/test_layers.py).
+The solver (PuLP) is imported on the first solve, not with the package. `command` is the
+`bee-sim milp` command line; it reads a recording only through a reader its caller passes in.
+The package imports only the world library: `bee_sim.config` and `bee_sim.core`, and
+`bee_sim.cliargs` for its command (tests/test_layers.py, tests/test_milp.py).
 """
 
 from .candidates import ORACLE, PAPER, bee_columns, candidates
@@ -11,7 +14,24 @@ from .execute import PlanPolicy, execute, without_failures
 from .solve import SOLVERS, MilpError, Plan, Solution, SolveOptions, solve, solver_available
 from .variants import STATIC, VARIANTS, VariantResult, parse_variants, solve_variants
 
-__all__ = ["ORACLE", "PAPER", "STATIC", "VARIANTS", "SOLVERS", "bee_columns", "candidates",
-           "PlanPolicy", "execute", "without_failures", "MilpError", "Plan", "Solution",
-           "SolveOptions", "solve", "solver_available", "VariantResult", "parse_variants",
-           "solve_variants"]
+__all__ = [
+           "ORACLE",
+           "PAPER",
+           "SOLVERS",
+           "STATIC",
+           "VARIANTS",
+           "MilpError",
+           "Plan",
+           "PlanPolicy",
+           "Solution",
+           "SolveOptions",
+           "VariantResult",
+           "bee_columns",
+           "candidates",
+           "execute",
+           "parse_variants",
+           "solve",
+           "solve_variants",
+           "solver_available",
+           "without_failures",
+]

@@ -20,13 +20,13 @@ import numpy as np
 
 from ..config import Config
 from ..core.actions import DO_NOTHING, HARVEST
+from ..core.features import BeeFeature
+from ..core.play import play
 from ..core.scenario import NO_FAILURE, Scenario
 from ..core.score import Score
-from ..core.world import BEE_FEATURES, Observation, World
+from ..core.world import Observation, World
 from .candidates import ORACLE
 from .solve import Plan
-
-_TERMINATED = BEE_FEATURES.index("terminated")
 
 
 class PlanPolicy:
@@ -73,7 +73,7 @@ class PlanPolicy:
         if not (ids >= 0).any():
             return None
         claims = np.zeros((1, obs.task_ids.shape[1], len(ids)))
-        alive = obs.bee[0, :, _TERMINATED] == 0
+        alive = obs.bee[0, :, BeeFeature.TERMINATED] == 0
         free = self.max_tasks - obs.task_mask[0].sum(axis=1) - self._reserved
         for o, j in enumerate(ids):
             if j < 0:
@@ -109,11 +109,8 @@ def execute(cfg: Config, scenario: Scenario, plan: Plan, failures: bool,
             retask: bool | None = None) -> Execution:
     """Play `plan` on `scenario` (with its failures, or none) and return the world's score."""
     scen = scenario if failures else without_failures(scenario)
-    world = World(cfg, [scen])
     policy = PlanPolicy(plan, cfg.env.max_tasks, retask=retask)
-    while world.t < world.horizon:
-        actions, claims = policy.act(world.obs)
-        world.step(actions, claims)
+    world = play(World(cfg, [scen]), policy)
     as_planned = all(int(world.owner[0, j]) == b for j, b in plan.adopter.items())
     return Execution(score=world.score(0), off_plan=len(policy.off_plan),
                      adopted_as_planned=as_planned or not policy.retask)

@@ -13,17 +13,23 @@ C_max is lost, an offload empties the load); energy (a bee must keep energy > E_
 paying each action; a recharge restores E_max); at most `env.max_tasks` task-set slots per bee
 (oracle adoptions). Where energy cannot bind, offloading at every step without a harvest is
 optimal and costs nothing, so the load resets there and no offload variable is needed.
+
+PuLP is imported by `build`, not with the package: it is an optional dependency (`bee-sim
+episode` and the world library run without it) and takes a tenth of a second to import.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pulp
 
 from ..config import Config
 from .candidates import Candidates
+
+if TYPE_CHECKING:
+    import pulp
 
 
 @dataclass
@@ -71,6 +77,7 @@ def build(cfg: Config, cand: Candidates, own_tasks: np.ndarray,
     """The problem for `cand`. `own_tasks` (N,) is each bee's initial task-set size (for the
     slot limit on adoptions). With `priority_weight` > 0 the objective adds
     lambda * rho_j for each harvested flower of the highest priority level (F_h of eq. 2)."""
+    import pulp  # optional and slow to import: loaded by the first MILP built
     prob = pulp.LpProblem(f"bee_{cand.variant}", pulp.LpMaximize)
     E = len(cand)
     var = prob.add_variable

@@ -4,6 +4,10 @@
 relative gap, the times, and the `Plan` (the action of every bee at every step). A solver
 that is not available, or a solve that finds no plan, is a `MilpError` with a one-line
 message.
+
+PuLP (and HiGHS's highspy) are imported by the functions that run a solver, not with the
+package: they are optional dependencies, slow to import, and the world library, `bee-sim
+episode` and the study's tables need neither. Without PuLP no solver is available.
 """
 
 from __future__ import annotations
@@ -14,15 +18,19 @@ import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pulp
 
 from ..config import Config
 from ..core.actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
 from ..core.scenario import Scenario
 from .candidates import ORACLE, PAPER, candidates
 from .model import Model, build
+
+if TYPE_CHECKING:
+    import pulp
 
 SOLVERS = ("cbc", "highs")
 
@@ -94,17 +102,24 @@ class Solution:
 
 
 def solver_available(name: str) -> bool:
-    """Whether PuLP can run this solver here."""
-    return _make_solver(name, SolveOptions(solver=name), None).available()
+    """Whether PuLP is installed and can run this solver here."""
+    try:
+        solver = _make_solver(name, SolveOptions(solver=name), None)
+    except ImportError:
+        return False
+    return solver.available()
 
 
 def solve(cfg: Config, scenario: Scenario, variant: str,
-          options: SolveOptions = SolveOptions()) -> Solution:
-    """Build and solve the `variant` MILP ("paper" or "oracle") of one scenario."""
+          options: SolveOptions | None = None) -> Solution:
+    """Build and solve the `variant` MILP ("paper" or "oracle") of one scenario; `options`
+    default to `SolveOptions()`."""
+    options = SolveOptions() if options is None else options
     options.check()
     if not solver_available(options.solver):
         raise MilpError(f"solver {options.solver} is not available here (PuLP: "
-                        f"{', '.join(pulp.listSolvers(onlyAvailable=True)) or 'none'})")
+                        f"{', '.join(_available_solvers()) or 'none'})")
+    import pulp  # optional and slow to import (see the module's docstring)
     t0 = time.perf_counter()
     cand = candidates(cfg, scenario, variant)
     own = np.bincount(scenario.owner, minlength=scenario.n_bees)
@@ -121,7 +136,8 @@ def solve(cfg: Config, scenario: Scenario, variant: str,
             model.problem.solve(solver)
         except pulp.PulpSolverError as exc:
             raise MilpError(f"{options.solver}: {str(exc).splitlines()[0]}") from exc
-        status, bound = _status_and_bound(model, options.solver, log_path)
+        status, bound = _status_and_bound(model.problem, model.n_binaries > 0, options.solver,
+                                          log_path)
         objective = float(pulp.value(model.problem.objective) or 0.0)
         pollen = float(pulp.value(model.pollen) or 0.0)
         solve_s = time.perf_counter() - t1
@@ -150,31 +166,42 @@ def _earliest_among_optimal(model: Model, objective: float, solver: pulp.LpSolve
     harvests early loses less to a failure. This tie-break makes that value a property of
     the scenario rather than of the solver. If the second stage finds nothing, the first
     stage's plan stays.
+
+    The second stage is a problem of its own: the first's constraints in the same order
+    (so the same row names), the optimum held by one more row, and the earliness
+    objective. The first problem is left as it was, objective included.
     """
+    import pulp  # optional and slow to import (see the module's docstring)
     prob = model.problem
     kept = {v.name: v.varValue for v in prob.variables()}
     first = prob.objective
     T = model.cand.horizon
-    hold = prob.objective >= objective - 1e-6 * max(1.0, abs(objective))
-    prob.addConstraint(hold, "hold_optimum")
-    prob.setObjective(pulp.LpAffineExpression(
-        [(x, float(T - t) / T) for x, t in zip(model.x, model.cand.step)]))
+    stage = pulp.LpProblem(prob.name, prob.sense)
+    for constraint in prob.constraints():
+        stage.addConstraint(constraint)
+    stage.addConstraint(first >= objective - 1e-6 * max(1.0, abs(objective)), "hold_optimum")
+    stage.setObjective(pulp.LpAffineExpression(
+        [(x, float(T - t) / T) for x, t in zip(model.x, model.cand.step, strict=True)]))
     try:
-        prob.solve(solver)
-        _status_and_bound(model, name, log_path)
+        stage.solve(solver)
+        _status_and_bound(stage, model.n_binaries > 0, name, log_path)
         ok = pulp.value(first) >= objective - 1e-6 * max(1.0, abs(objective))
     except (MilpError, pulp.PulpSolverError):
         ok = False
     if not ok:
         for v in prob.variables():
             v.varValue = kept.get(v.name)
-    del prob.constraints["hold_optimum"]
-    prob.setObjective(first)
+
+
+def _available_solvers() -> list[str]:
+    import pulp  # optional and slow to import (see the module's docstring)
+    return pulp.listSolvers(onlyAvailable=True)
 
 
 def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp.LpSolver:
-    kw = dict(msg=False, timeLimit=options.time_limit, gapRel=options.gap,
-              threads=options.threads)
+    import pulp  # optional and slow to import (see the module's docstring)
+    kw = {"msg": False, "timeLimit": options.time_limit, "gapRel": options.gap,
+          "threads": options.threads}
     if name == "cbc":
         with warnings.catch_warnings():  # PuLP 3.3 warns that 4.0 unbundles CBC; we pin 3.3
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -184,28 +211,31 @@ def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp
     raise MilpError(f"unknown solver {name!r}: expected one of {', '.join(SOLVERS)}")
 
 
-_CBC_RESULT = re.compile(r"^Result - (.*)$", re.M)
-_CBC_BOUND = re.compile(r"^(?:Lower|Upper) bound:\s+(-?[0-9.eE+-]+)", re.M)
+_CBC_RESULT = re.compile(r"^Result - (.*)$", re.MULTILINE)
+_CBC_BOUND = re.compile(r"^(?:Lower|Upper) bound:\s+(-?[0-9.eE+-]+)", re.MULTILINE)
 
 
-def _status_and_bound(model: Model, solver: str, log_path: str) -> tuple[str, float | None]:
-    """("optimal" | "time limit", best bound) from the solver; raises MilpError if the
-    solve produced no plan."""
-    prob = model.problem
+def _status_and_bound(prob: pulp.LpProblem, binaries: bool, solver: str,
+                      log_path: str) -> tuple[str, float | None]:
+    """("optimal" | "time limit", best bound) of the solved `prob`; raises MilpError if the
+    solve produced no plan. `binaries`: whether the problem has integer variables (HiGHS
+    reports a MIP bound only then)."""
+    import pulp  # optional and slow to import (see the module's docstring)
     if pulp.LpStatus[prob.status] != "Optimal" or prob.sol_status not in (
             pulp.LpSolutionOptimal, pulp.LpSolutionIntegerFeasible):
         raise MilpError(f"{solver}: no plan found (status {pulp.LpStatus[prob.status]}); "
                         f"raise the time limit")
     if solver == "highs":
-        import highspy
+        import highspy  # optional, as PuLP
         h = prob.solverModel
         info = h.getInfo()
         optimal = h.getModelStatus() == highspy.HighsModelStatus.kOptimal
-        bound = float(info.mip_dual_bound) if model.n_binaries else None
+        bound = float(info.mip_dual_bound) if binaries else None
         if bound is not None and not np.isfinite(bound):
             bound = None
         return ("optimal" if optimal else "time limit"), bound
-    text = open(log_path).read() if os.path.exists(log_path) else ""
+    log = Path(log_path)
+    text = log.read_text() if log.exists() else ""
     result = _CBC_RESULT.search(text)
     optimal = prob.sol_status == pulp.LpSolutionOptimal and (
         result is None or result.group(1).startswith("Optimal"))
@@ -232,7 +262,7 @@ def extract_plan(cfg: Config, scenario: Scenario, model: Model) -> Plan:
                         "harvest per flower")
     kind[et, eb] = HARVEST
     flower[et, eb] = ef
-    adopter = {int(f): int(b) for f, b in zip(ef, eb)
+    adopter = {int(f): int(b) for f, b in zip(ef, eb, strict=True)
                if cand.variant == ORACLE and scenario.owner[f] != b}
     for i, bm in enumerate(model.bees):
         if bm.energy:

@@ -54,8 +54,10 @@ def parse_variants(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
 
 
 def solve_variants(cfg: Config, scenario: Scenario, variants: tuple[str, ...] = VARIANTS,
-                   options: SolveOptions = SolveOptions()) -> dict[str, VariantResult]:
-    """Solve and execute the requested variants (the paper solve is shared with `static`)."""
+                   options: SolveOptions | None = None) -> dict[str, VariantResult]:
+    """Solve and execute the requested variants (the paper solve is shared with `static`);
+    `options` default to `SolveOptions()`."""
+    options = SolveOptions() if options is None else options
     out: dict[str, VariantResult] = {}
     paper = None
     if PAPER in variants or STATIC in variants:
@@ -79,5 +81,14 @@ def _same(a: float, b: float) -> bool:
     return abs(a - b) <= 1e-6 * max(1.0, abs(b))
 
 
-__all__ = ["VARIANTS", "PAPER", "ORACLE", "STATIC", "VariantResult", "parse_variants",
-           "solve_variants", "MilpError", "SolveOptions"]
+__all__ = [
+    "ORACLE",
+    "PAPER",
+    "STATIC",
+    "VARIANTS",
+    "MilpError",
+    "SolveOptions",
+    "VariantResult",
+    "parse_variants",
+    "solve_variants",
+]

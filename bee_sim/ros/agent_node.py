@@ -21,9 +21,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from bee_interfaces.msg import AgentHello, BeeAction, OrphanClaim
+from bee_sim.core import HARVEST
+from bee_sim.policies import make_policy
 
-from ..core import HARVEST
-from ..policies import make_policy
 from . import topics
 from .convert import observation_from_msg, scenario_from_msg
 from .node_util import PeerLiveliness, follow_world, run_main

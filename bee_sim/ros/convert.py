@@ -9,10 +9,10 @@ import math
 import numpy as np
 import yaml
 
-from bee_interfaces.msg import (BeeObservation, EpisodeSummary, Flower, Scenario as ScenarioMsg)
-
-from ..config import Config, from_dict
-from ..core import Observation, Scenario, Score
+from bee_interfaces.msg import BeeObservation, EpisodeSummary, Flower
+from bee_interfaces.msg import Scenario as ScenarioMsg
+from bee_sim.config import Config, from_record
+from bee_sim.core import BeeFeature, FlowerFeature, Observation, Scenario, Score, n_actions
 
 
 def _f32(values: np.ndarray) -> array.array:
@@ -47,7 +47,9 @@ def scenario_to_msg(scenario: Scenario, cfg: Config, policy: str) -> ScenarioMsg
 
 
 def scenario_from_msg(msg: ScenarioMsg) -> tuple[Scenario, Config]:
-    """The scenario and config a recording or a late joiner needs to rebuild the run."""
+    """The scenario and config a recording or a late joiner needs to rebuild the run. The
+    config is read as a record (`bee_sim.config.from_record`): a message of an older version,
+    with the learners' sections still in it, reads too."""
     fl = msg.flowers
     scenario = Scenario.from_dict({
         "version": 1, "seed": msg.seed, "grid": msg.grid, "horizon": msg.horizon,
@@ -57,7 +59,7 @@ def scenario_from_msg(msg: ScenarioMsg) -> tuple[Scenario, Config]:
         "hard": [f.hard for f in fl], "owner": [f.owner for f in fl],
         "bee_row": list(msg.bee_row), "bee_col": list(msg.bee_col),
         "fail_step": list(msg.fail_step)})
-    cfg = from_dict(yaml.safe_load(msg.config_yaml), "<scenario message>")
+    cfg = from_record(yaml.safe_load(msg.config_yaml), "<scenario message>")
     return scenario, cfg
 
 
@@ -80,7 +82,8 @@ def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) 
     Raises ValueError if the arrays do not have the sizes the config promises. This runs in
     every agent at every step, so each array is converted exactly once.
     """
-    K, O, F = max_tasks, max_orphans, 9
+    K, n_orphans = max_tasks, max_orphans
+    n_bee, n_flower = len(BeeFeature), len(FlowerFeature)
 
     def arr(field: str, src, dst, shape: tuple[int, ...]) -> np.ndarray:
         data = np.frombuffer(getattr(msg, field), dtype=src)
@@ -90,14 +93,14 @@ def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) 
         return data.astype(dst).reshape(shape)  # astype copies: the message may be reused
 
     return Observation(
-        bee=arr("bee_state", np.float32, np.float32, (1, 1, 6)),
-        tasks=arr("tasks", np.float32, np.float32, (1, 1, K, F)),
+        bee=arr("bee_state", np.float32, np.float32, (1, 1, n_bee)),
+        tasks=arr("tasks", np.float32, np.float32, (1, 1, K, n_flower)),
         task_mask=arr("task_mask", np.uint8, np.int8, (1, 1, K)),
-        orphans=arr("orphans", np.float32, np.float32, (1, 1, O, F)),
-        orphan_mask=arr("orphan_mask", np.uint8, np.int8, (1, 1, O)),
-        action_mask=arr("action_mask", np.uint8, np.int8, (1, 1, 3 + K)),
+        orphans=arr("orphans", np.float32, np.float32, (1, 1, n_orphans, n_flower)),
+        orphan_mask=arr("orphan_mask", np.uint8, np.int8, (1, 1, n_orphans)),
+        action_mask=arr("action_mask", np.uint8, np.int8, (1, 1, n_actions(K))),
         task_ids=arr("task_ids", np.int32, np.int64, (1, 1, K)),
-        orphan_ids=arr("orphan_ids", np.int32, np.int64, (1, O)))
+        orphan_ids=arr("orphan_ids", np.int32, np.int64, (1, n_orphans)))
 
 
 # ---------------------------------------------------------------- summary

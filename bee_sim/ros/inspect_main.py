@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from .recording import Recording, RecordingError, read_recording
 
@@ -23,8 +23,8 @@ def _scenario_lines(rec: Recording) -> list[str]:
     pollen = sum(f.pollen for f in msg.flowers)
     return [
         "scenario:",
-        f"  seed {msg.seed}, grid {msg.grid}x{msg.grid}, {n_bees} bees, "
-        f"{len(msg.flowers)} flowers, horizon {msg.horizon}, policy {msg.policy or '?'}",
+        (f"  seed {msg.seed}, grid {msg.grid}x{msg.grid}, {n_bees} bees, "
+         f"{len(msg.flowers)} flowers, horizon {msg.horizon}, policy {msg.policy or '?'}"),
         f"  failure steps: {', '.join(fails) if fails else 'none'}",
         f"  pollen available: {pollen:.1f}",
     ]
@@ -40,10 +40,10 @@ def _summary_lines(rec: Recording) -> list[str]:
         f"  pollen {s.pollen:.1f} of {s.pollen_available:.1f} ({s.efficiency:.1f}%)",
         f"  flowers {s.flowers} of {s.flowers_total}",
         f"  HD% {s.hd_percent:.1f}",
-        f"  failures {s.failures} (lost {s.failures_lost}); orphans {s.orphans}, "
-        f"adopted {s.orphans_adopted}",
-        f"  invalid {s.invalid_actions}, late {s.late_actions}, "
-        f"rejected {s.rejected_messages}",
+        (f"  failures {s.failures} (lost {s.failures_lost}); orphans {s.orphans}, "
+         f"adopted {s.orphans_adopted}"),
+        (f"  invalid {s.invalid_actions}, late {s.late_actions}, "
+         f"rejected {s.rejected_messages}"),
     ]
 
 

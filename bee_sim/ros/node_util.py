@@ -5,15 +5,15 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 
 
 def make_executor(node):
     """The EventsExecutor, driven by spin_once: about 3x the steps/s of the default."""
-    from rclpy.experimental import EventsExecutor
     executor = EventsExecutor()
     executor.add_node(node)
     return executor

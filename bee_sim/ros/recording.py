@@ -19,12 +19,14 @@ import re
 import struct
 import threading
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Any, Iterable, Iterator, NamedTuple
+from typing import Any, NamedTuple
 
 import yaml
+from ament_index_python.packages import get_package_share_directory
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
@@ -32,15 +34,33 @@ from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from rclpy.duration import Duration
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rclpy.serialization import deserialize_message, serialize_message
 
+from bee_sim.config import Config
+from bee_sim.core import Scenario
+
 from . import topics as contract
+from .convert import scenario_from_msg
 from .topics import Topic
 
-__all__ = ["Recorder", "Recording", "RecordingError", "TopicInfo", "read_recording",
-           "ros2msg_definition", "qos_to_yaml", "qos_from_yaml", "contract_topic"]
+__all__ = [
+    "Recorder",
+    "Recording",
+    "RecordingError",
+    "TopicInfo",
+    "contract_topic",
+    "qos_from_yaml",
+    "qos_to_yaml",
+    "read_recording",
+    "ros2msg_definition",
+]
 
 LIBRARY = "bee_sim-recorder"
 SEP = "=" * 80
@@ -59,7 +79,6 @@ class RecordingError(Exception):
 # ---------------------------------------------------------------- schemas and QoS
 
 def _msg_text(pkg_type: str) -> tuple[str, str]:
-    from ament_index_python.packages import get_package_share_directory
     pkg, _, name = pkg_type.replace("/msg/", "/").partition("/")
     path = Path(get_package_share_directory(pkg), "msg", name + ".msg")
     return pkg, path.read_text()
@@ -82,7 +101,7 @@ def _dependencies(pkg: str, text: str) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def ros2msg_definition(ros_type: str) -> str:
     """The schema text rosbag2 stores for `ros_type` ("pkg/msg/Type"): its .msg, then each
     dependency (depth first, once) after a line of '=' and "MSG: pkg/Type"."""
@@ -162,12 +181,6 @@ def contract_topic(name: str) -> Topic | None:
     return None
 
 
-@lru_cache(maxsize=None)
-def _msg_class(ros_type: str) -> Any:
-    package, _, name = ros_type.split("/")
-    return getattr(__import__(f"{package}.msg", fromlist=[name]), name)
-
-
 # ---------------------------------------------------------------- writing
 
 class _WriteThrough:
@@ -175,7 +188,7 @@ class _WriteThrough:
     chunk is on disk as soon as the writer closes it (a SIGKILL loses only the open chunk)."""
 
     def __init__(self, path: Path):
-        self._raw = open(path, "wb", buffering=0)
+        self._raw = io.FileIO(path, "wb")  # unbuffered; owned here until close()
 
     def write(self, data: bytes) -> int:
         view = memoryview(data)
@@ -261,7 +274,7 @@ class Recorder:
             finally:
                 self._file.close()
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -411,17 +424,16 @@ class Recording:
         known = contract_topic(topic)
         if known is not None:
             return known.msg_class()
-        return _msg_class(self.topics[topic].type)
+        return contract.msg_class(self.topics[topic].type)
 
-    def scenario(self) -> tuple[Any, Any]:
+    def scenario(self) -> tuple[Scenario, Config]:
         """(Scenario, Config) of the recorded run, from its first scenario message."""
-        from .convert import scenario_from_msg
         if self._scenario_msg is None:
             raise RecordingError(f"{self.path}: the recording has no scenario message")
         msg = deserialize_message(self._scenario_msg, contract.SCENARIO.msg_class())
         try:
             return scenario_from_msg(msg)
-        except Exception as exc:  # noqa: BLE001 - a bad scenario is the file's fault
+        except Exception as exc:  # a bad scenario is the file's fault, whatever broke
             raise RecordingError(f"{self.path}: bad scenario message: "
                                  f"{str(exc).splitlines()[0] if str(exc) else exc!r}") from exc
 

@@ -17,10 +17,19 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+
+from bee_sim.core import World
+from bee_sim.core.claims import winners_by_slot
+from bee_sim.render import GifRecorder
 
 from . import topics as contract
 from .recording import Recording, RecordingError, contract_topic, qos_from_yaml, read_recording
@@ -43,30 +52,27 @@ def schedule(stamps: Sequence[int], rate: float) -> list[float]:
 
 # ---------------------------------------------------------------- render
 
-def _winners(world: Any, msg: Any) -> np.ndarray | None:
+def _winners(world: World, msg: Any) -> np.ndarray | None:
     """The (1, O) winner per orphan slot that produced the recorded adoptions."""
     if len(msg.adopted_flowers) != len(msg.adopted_bees):
         raise ReplayError(f"step {msg.step}: adopted_flowers and adopted_bees differ in length")
     if not len(msg.adopted_flowers):
         return None
-    slots = world.obs.orphan_ids[0]
-    winners = np.full((1, world.O), -1, dtype=np.int64)
-    for flower, bee in zip(msg.adopted_flowers, msg.adopted_bees):
-        where = np.flatnonzero(slots == flower)
-        if not where.size:
-            raise ReplayError(f"step {msg.step}: flower {flower} is not on the orphan list")
-        winners[0, where[0]] = bee
-    return winners
+    winners, unlisted = winners_by_slot(
+        world.obs.orphan_ids[0], zip(msg.adopted_flowers, msg.adopted_bees, strict=True))
+    if unlisted:
+        raise ReplayError(f"step {msg.step}: flower {unlisted[0][0]} is not on the orphan list")
+    return winners[None]
 
 
-def rebuild(rec: Recording, on_step: Any = None) -> Any:
+def rebuild(rec: Recording, on_step: Callable[[World], Any] | None = None) -> World:
     """Re-run the recorded steps through the core; returns the final World.
 
     Agents the world declared lost (FailureEvent cause "lost", step = the step they are
     gone from) are failed again as soon as the world reaches that step, as the world node
-    does right after the step before.
+    does right after the step before. Not `bee_sim.core.play`: no actor chooses here, the
+    record's actions and winners are applied as they are (and checked against the core).
     """
-    from ..core import World
     scenario, cfg = rec.scenario()
     try:
         world = World(cfg, [scenario])
@@ -108,7 +114,7 @@ def rebuild(rec: Recording, on_step: Any = None) -> Any:
     return world
 
 
-def _score_check(rec: Recording, world: Any) -> tuple[bool | None, str]:
+def _score_check(rec: Recording, world: World) -> tuple[bool | None, str]:
     """(match or None without a summary, a line saying so)."""
     summary = rec.summary()
     if summary is None:
@@ -119,8 +125,8 @@ def _score_check(rec: Recording, world: Any) -> tuple[bool | None, str]:
     except ValueError:
         return False, "the summary's score_json is not JSON"
     if rebuilt == recorded:
-        return True, f"score matches the recorded summary (pollen {rebuilt['pollen']:.1f}, " \
-                     f"flowers {rebuilt['flowers']}, {rebuilt['steps']} steps)"
+        return True, (f"score matches the recorded summary (pollen {rebuilt['pollen']:.1f}, "
+                      f"flowers {rebuilt['flowers']}, {rebuilt['steps']} steps)")
     diff = sorted(k for k in set(rebuilt) | set(recorded) if rebuilt.get(k) != recorded.get(k))
     shown = ", ".join(f"{k} {recorded.get(k)} recorded vs {rebuilt.get(k)} rebuilt"
                       for k in diff[:4])
@@ -128,7 +134,6 @@ def _score_check(rec: Recording, world: Any) -> tuple[bool | None, str]:
 
 
 def render(rec: Recording, out: Path, every: int = 1) -> int:
-    from ..render import GifRecorder
     gif = GifRecorder(out, every=every)
     world = rebuild(rec, on_step=gif)
     path = gif.save()
@@ -140,8 +145,7 @@ def render(rec: Recording, out: Path, every: int = 1) -> int:
 
 # ---------------------------------------------------------------- play
 
-def _qos(rec: Recording, topic: str) -> Any:
-    from rclpy.qos import QoSProfile
+def _qos(rec: Recording, topic: str) -> QoSProfile:
     known = contract_topic(topic)
     if known is not None:
         return known.qos
@@ -152,7 +156,6 @@ def _sleep_until(when: float, tick: float = 0.05) -> bool:
     """Wait until `when` (monotonic); False as soon as Ctrl-C has shut ROS down. rclpy's
     signal handler shuts the context down rather than raising, so a plain sleep would
     only notice at the next publish."""
-    import rclpy
     while True:
         if not rclpy.ok():
             return False
@@ -165,10 +168,6 @@ def _sleep_until(when: float, tick: float = 0.05) -> bool:
 def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
          wait_subscribers: float) -> int:
     """Publish the recording; returns when done (or on Ctrl-C, quietly)."""
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
     names = sorted(rec.topics) if topics is None else list(topics)
     unknown = [t for t in names if t not in rec.topics]
     if unknown:

@@ -21,8 +21,8 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from bee_interfaces.msg import AgentHello, OrphanAssignment, OrphanList
+from bee_sim.core.claims import adoptions, resolve_claims, scores_by_slot
 
-from ..core.claims import NO_WINNER, resolve_claims
 from . import topics
 from .convert import flower_msg, scenario_from_msg
 from .node_util import PeerLiveliness, follow_world, run_main
@@ -112,19 +112,14 @@ class RetaskNode(Node):
         if missing:
             self.get_logger().warning(f"step {w.step}: no claim from bees {missing} within "
                                       f"{self.claim_timeout} s; settling without them")
-        n_bees, slots = self.scenario.n_bees, list(w.orphans)
-        slot_of = {int(f): k for k, f in enumerate(slots) if f >= 0}
-        scores = np.zeros((n_bees, len(slots)))
-        for bee, (flowers, values) in got.items():
-            if 0 <= bee < n_bees:
-                for f, v in zip(flowers, values):
-                    if int(f) in slot_of:
-                        scores[bee, slot_of[int(f)]] = v
+        n_bees = self.scenario.n_bees
+        orphan_ids = np.asarray(w.orphans, dtype=np.int64)  # by slot, -1 where empty
+        scores = scores_by_slot(orphan_ids, n_bees,
+                                ((bee, flowers, values) for bee, (flowers, values) in got.items()))
         active = np.zeros(n_bees, dtype=bool)
         active[[int(b) for b in w.active if int(b) < n_bees]] = True
-        listed = np.array([f >= 0 for f in slots], dtype=bool)
-        winners = resolve_claims(scores, active, listed, self.cfg.retask.adopt_threshold)
-        won = [(int(slots[k]), int(bee)) for k, bee in enumerate(winners) if bee != NO_WINNER]
+        winners = resolve_claims(scores, active, orphan_ids >= 0, self.cfg.retask.adopt_threshold)
+        won = adoptions(orphan_ids, winners)
         self.pub_assign.publish(OrphanAssignment(step=w.step, flowers=[f for f, _ in won],
                                                  bees=[b for _, b in won]))
         for flower, _ in won:

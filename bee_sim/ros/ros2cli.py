@@ -11,8 +11,8 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 USAGE = "usage: ros2 run <package> <executable> [args ...]"
 
@@ -55,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     other = real_ros2()
     if other:
         os.execv(other, [other, *args])
-    if len(args) < 3 and args[:1] == ["run"] or not args or args[0] in ("-h", "--help"):
+    if (len(args) < 3 and args[:1] == ["run"]) or not args or args[0] in ("-h", "--help"):
         print(USAGE, file=sys.stderr)
         return 2
     if args[0] != "run":

@@ -6,11 +6,19 @@ between publisher and subscriber.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from functools import cache
+from typing import Any
 
 from rclpy.duration import Duration
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
 PREFIX = "/bee_sim"
 LEASE = Duration(seconds=1.0)  # a silent peer is reported within a second
@@ -39,6 +47,14 @@ VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                   durability=DurabilityPolicy.VOLATILE)
 
 
+@cache
+def msg_class(ros_type: str) -> Any:
+    """The message class of a ROS type name ("pkg/msg/Type"), from its generated package: the
+    contract names types as text, as the recordings and `ros2 topic` do."""
+    package, _, name = ros_type.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
 @dataclass(frozen=True)
 class Topic:
     name: str
@@ -47,10 +63,8 @@ class Topic:
     publisher: str
     subscribers: str
 
-    def msg_class(self):
-        package, _, name = self.type.split("/")
-        module = __import__(f"{package}.msg", fromlist=[name])
-        return getattr(module, name)
+    def msg_class(self) -> Any:
+        return msg_class(self.type)
 
 
 SCENARIO = Topic(f"{PREFIX}/scenario", "bee_interfaces/msg/Scenario", LATCHED,

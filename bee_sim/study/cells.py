@@ -4,8 +4,10 @@ A policy cell plays `runs` batched episodes (one per run, each over all the cell
 scenarios in one `World`), the policy reseeded per run. A MILP cell solves the requested
 variants once per scenario (they are deterministic, so runs would repeat them). Each cell
 returns plain per-instance records, which the runner caches as JSON under a key that changes
-whenever anything that decides the records changes: the config, seeds, runs, MILP options,
-the weights of a learned model, and the source of the rules and of the model.
+whenever anything that decides the records changes, and only then: the world config at the
+cell's horizon, the model, the seeds, the runs, the MILP options, the weights of a learned
+model, and the source of the rules and of the model. The learners' own settings
+(config/learners.yaml) decide no cell: a learned model is its checkpoint.
 """
 
 from __future__ import annotations
@@ -18,9 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from ..core import World, generate
+from bee_agents.config import default_checkpoint
+
+from ..config import Config
+from ..core import Scenario, World, generate, play
 from ..core.score import Score
-from .spec import LEARNED, Experiment
+from ..milp import SolveOptions, solve_variants
+from ..policies import make_policy, takes_checkpoint
+from .spec import Experiment
 
 CACHE_VERSION = 1
 MILP = "milp"
@@ -69,23 +76,19 @@ def run_cell(exp: Experiment, cell: Cell) -> list[dict[str, Any]]:
     scenarios = [generate(cfg, s) for s in scenario_seeds(exp)]
     if cell.model == MILP:
         return _milp_cell(exp, cfg, scenarios, cell)
-    from ..policies import make_policy
-    kwargs = {"checkpoint": exp.checkpoint(cell.model)} if exp.checkpoint(cell.model) else {}
-    policy = make_policy(cell.model, cfg, seed=run_seed(exp, 0), **kwargs)
+    policy = make_policy(cell.model, cfg, seed=run_seed(exp, 0),
+                         checkpoint=exp.checkpoint(cell.model))
     out = []
     for r in range(exp.runs):
         policy.reset(run_seed(exp, r))
-        world = World(cfg, scenarios)
-        while world.t < world.horizon:
-            actions, claims = policy.act(world.obs)
-            world.step(actions, claims)
+        world = play(World(cfg, scenarios), policy)
         out.extend(record(cell.model, cell.horizon, s.seed, r, world.score(k))
                    for k, s in enumerate(scenarios))
     return out
 
 
-def _milp_cell(exp: Experiment, cfg, scenarios, cell: Cell) -> list[dict[str, Any]]:
-    from ..milp import SolveOptions, solve_variants
+def _milp_cell(exp: Experiment, cfg: Config, scenarios: list[Scenario],
+               cell: Cell) -> list[dict[str, Any]]:
     opts = SolveOptions(solver=exp.milp.solver, time_limit=exp.milp.time_limit,
                         gap=exp.milp.gap, threads=1)
     out = []
@@ -116,15 +119,16 @@ def cell_key(exp: Experiment, cell: Cell, checkpoint_digest: str | None = None) 
 
 
 def code_digest(model: str) -> str:
-    """A digest of the source that decides a cell's records (the rules, this module, and
-    the policy or the MILP), so editing any of it re-runs the cells it affects."""
+    """A digest of the source that decides a cell's records (the schema and the world config
+    it reads, the rules, this module, and the policy or the MILP, plus the learner packages
+    for a learned model), so editing any of it re-runs the cells it affects."""
     root = Path(__file__).resolve().parents[1]          # bee_sim/
-    parts = [root / "core", root / "config.py", Path(__file__)]
+    parts = [root / "schema.py", root / "config.py", root / "core", Path(__file__)]
     if model == MILP:
         parts.append(root / "milp")
     else:
         parts.append(root / "policies.py")
-        if model in LEARNED:
+        if takes_checkpoint(model):
             parts += [root.parent / "bee_agents", root.parent / "bee_retask"]
     h = hashlib.sha256()
     for part in parts:
@@ -138,14 +142,10 @@ def code_digest(model: str) -> str:
 
 def checkpoint_digest(exp: Experiment, model: str) -> str | None:
     """A digest of a learned model's weights file, so new weights invalidate its cells."""
-    if model not in LEARNED:
+    if not takes_checkpoint(model):
         return None
     path = exp.checkpoint(model)
     if path is None:
-        try:
-            from bee_agents.policy import default_checkpoint
-        except ImportError:
-            return None
         path = str(default_checkpoint(model))
     p = Path(path)
     if not p.is_file():

@@ -20,8 +20,8 @@ FILES = {"pollen": "figure3.png", "efficiency": "figure_efficiency.png",
 
 def plot(cells: Cells, metric: str, policies: list[str], milps: list[str], path: Path,
          title: str) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
+    import matplotlib as mpl  # slow to import (0.4 s): only when a figure is drawn
+    mpl.use("Agg")
     import matplotlib.pyplot as plt
 
     f = METRICS[metric]

@@ -65,8 +65,8 @@ def beside_the_paper(cells: Cells, models: list[str]) -> Table:
                     for m in ours if m != "milp_paper"]
         rows.append(row)
         csv_rows += [[T, m, *stats[m]] for m in ours]
-    notes = ["Paper: Tables 6 and 7 of the paper (its DDQN, PG and MILP). Ours: this study, "
-             "mean ± std over scenarios × runs; % of MILP is mean pollen over the paper "
-             "MILP's mean on the same scenarios."]
+    notes = [("Paper: Tables 6 and 7 of the paper (its DDQN, PG and MILP). Ours: this study, "
+              "mean ± std over scenarios × runs; % of MILP is mean pollen over the paper "
+              "MILP's mean on the same scenarios.")]
     return Table("Pollen beside the paper's Tables 6-7", header, rows, notes,
                  ["T", "model", "pollen_mean", "pollen_std"], csv_rows)

@@ -1,4 +1,8 @@
-"""Write a study's results folder: tables, p-values, figures, raw instances and a report.
+"""Write a study's results into its run folder, and publish them on request.
+
+`write_results` fills the run folder (`<out>`, e.g. runs/study/paper, beside the cell cache
+`<out>/cells/`); `publish` copies what it wrote, and nothing else, to the committed
+results/<name>/ (`bee-sim evaluate --publish`):
 
     <out>/report.md            every table, its p-values, the figure, notes, how it was run
     <out>/table{6,7,8}.md|csv  the paper's tables; table{6,7,8}_pvalues.md|csv
@@ -15,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import platform
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -78,6 +83,19 @@ def write_results(exp: Experiment, run: StudyRun, out: Path, command: str,
     return written
 
 
+def publish(files: list[Path], dest: Path) -> list[Path]:
+    """Copy `files` (what `write_results` wrote) into `dest`; returns the copies. A file that
+    already is its own copy (`dest` is the run folder) stays as it is."""
+    dest.mkdir(parents=True, exist_ok=True)
+    copies = []
+    for f in files:
+        target = dest / f.name
+        if target.resolve() != f.resolve():
+            shutil.copy2(f, target)
+        copies.append(target)
+    return copies
+
+
 def _instances(path: Path, records: list[dict]) -> Path:
     levels = max((len(r["priorities"]) for r in records), default=0)
     with open(path, "w", newline="") as fh:
@@ -121,13 +139,13 @@ def _report(exp: Experiment, run: StudyRun, command: str, sections: list[str],
     env = exp.env_config + "".join(f", {k}={v}" for k, v in exp.overrides)
     lines = [f"# Study `{exp.name}`", "",
              f"- command: `{command}`",
-             f"- environment: `{env}`; horizons {', '.join(map(str, exp.horizons))}; "
-             f"{exp.scenarios} held-out scenarios (seeds {exp.seed}…"
-             f"{exp.seed + exp.scenarios - 1}) × {exp.runs} runs per cell",
+             (f"- environment: `{env}`; horizons {', '.join(map(str, exp.horizons))}; "
+              f"{exp.scenarios} held-out scenarios (seeds {exp.seed}…"
+              f"{exp.seed + exp.scenarios - 1}) × {exp.runs} runs per cell"),
              f"- models: {', '.join(name(m) for m in exp.models if m not in run.skipped)}",
-             f"- this run: {run.wall_s:.1f} s wall on {run.workers} worker(s), "
-             f"{run.cells_run} cells run, {run.cells_cached} from the cache; the cells' "
-             f"own times add up to {sum(run.cell_seconds.values()):.0f} s"]
+             (f"- this run: {run.wall_s:.1f} s wall on {run.workers} worker(s), "
+              f"{run.cells_run} cells run, {run.cells_cached} from the cache; the cells' "
+              f"own times add up to {sum(run.cell_seconds.values()):.0f} s")]
     for m, why in run.skipped.items():
         lines.append(f"- **{name(m)} not available, left out**: {why}")
     if solves:

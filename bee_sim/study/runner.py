@@ -2,9 +2,10 @@
 
 Cells run in worker processes (spawned, one per core by default), largest horizons first so
 the long cells start early. Each finished cell is written at once to
-`<out>/cells/<model>-T<horizon>.json` (atomically), with the key of what decided it; a cell
-whose file holds the current key is not run again, so an interrupted study resumes where it
-stopped, and changing the config, the seeds or the weights re-runs exactly the cells affected.
+`<run folder>/cells/<model>-T<horizon>.json` (atomically), with the key of what decided it; a
+cell whose file holds the current key is not run again, so an interrupted study resumes where
+it stopped, and changing the world config, the seeds or the weights re-runs exactly the cells
+affected.
 """
 
 from __future__ import annotations
@@ -14,15 +15,18 @@ import multiprocessing
 import os
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
+from ..milp import MilpError, solver_available
+from ..policies import BUILTIN, make_policy, takes_checkpoint
 from .cells import MILP, Cell, cell_key, checkpoint_digest, run_cell
-from .spec import LEARNED, Experiment
+from .spec import Experiment
 
 
 @dataclass
@@ -38,10 +42,8 @@ class StudyRun:
 
 def available(exp: Experiment, model: str) -> str | None:
     """None if `model` can be built here, else the one-line reason (e.g. no checkpoint)."""
-    from ..policies import make_policy
-    kwargs = {"checkpoint": exp.checkpoint(model)} if exp.checkpoint(model) else {}
     try:
-        make_policy(model, exp.env(exp.horizons[0]), seed=0, **kwargs)
+        make_policy(model, exp.env(exp.horizons[0]), seed=0, checkpoint=exp.checkpoint(model))
     except Exception as exc:  # noqa: BLE001 - any failure to build the policy is reported
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         return f"{type(exc).__name__}: {text}" if isinstance(exc, ImportError) else text
@@ -53,7 +55,7 @@ def plan_cells(exp: Experiment, skip: set[str] = frozenset()) -> list[Cell]:
     if exp.milp_variants:
         cells += [Cell(MILP, T) for T in exp.horizons]
     # long horizons and MILP/learned cells first: they take longest
-    weight = lambda c: (c.horizon, c.model == MILP or c.model in LEARNED)  # noqa: E731
+    weight = lambda c: (c.horizon, c.model == MILP or takes_checkpoint(c.model))
     return sorted(cells, key=weight, reverse=True)
 
 
@@ -63,20 +65,17 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
     t0 = time.perf_counter()
     say: Callable[[str], None] = (lambda s: print(s, file=log, flush=True)) if log else \
         (lambda s: None)
-    if exp.milp_variants:
-        from ..milp import MilpError, solver_available
-        if not solver_available(exp.milp.solver):
-            raise MilpError(f"{exp.source}: milp.solver: {exp.milp.solver} is not available "
-                            f"here")
+    if exp.milp_variants and not solver_available(exp.milp.solver):
+        raise MilpError(f"{exp.source}: milp.solver: {exp.milp.solver} is not available here")
     skipped = {}
     for m in exp.policy_models:
-        if m in LEARNED or m not in ("random", "greedy"):
+        if m not in BUILTIN:                  # random and greedy are always there
             why = available(exp, m)
             if why:
                 skipped[m] = why
                 say(f"evaluate: {m}: not available, left out ({why})")
     cells = plan_cells(exp, set(skipped))
-    digests = {m: checkpoint_digest(exp, m) for m in exp.policy_models}
+    digests = {m: checkpoint_digest(exp, m) for m in exp.policy_models if m not in skipped}
     cache = out / "cells"
     cache.mkdir(parents=True, exist_ok=True)
     keys = {c: cell_key(exp, c, digests.get(c.model)) for c in cells}
@@ -165,5 +164,5 @@ class _Progress:
 
 
 def _hms(seconds: float) -> str:
-    s = int(round(seconds))
+    s = round(seconds)
     return f"{s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"

@@ -1,53 +1,68 @@
 """The experiment file of `bee-sim evaluate` (config/experiment.yaml): schema and loader.
 
-One YAML file selects the models, the environment (a config file or preset plus dotted-key
-overrides), the horizon sweep, scenarios and runs per cell, the MILP solver, the figures and
-the recordings to compare. It is read with bee_sim.config's machinery (`extends:`, typed
-fields, ranges), so every problem is a one-line `ConfigError` naming the file and the key.
+One YAML file selects the models, the environment (a world config file or preset plus
+dotted-key overrides), the horizon sweep, scenarios and runs per cell, the MILP solver, the
+figures, the recordings to compare and the run folder. It is read with the project's schema
+machinery (bee_sim.schema: `extends:`, typed fields, ranges), so every problem is a one-line
+`ConfigError` naming the file and the key.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
-# the schema machinery of bee_sim.config, reused so both files read and fail alike
-from ..config import (Config, ConfigError, _build, _read_tree, _set_dotted, _spec, _show,
-                      load_config, parse_override)
+from bee_agents.config import load_learner_config
 
-POLICY_MODELS = ("random", "greedy", "ddqn", "pg")
-LEARNED = ("ddqn", "pg")
+from ..config import Config, load_config
+from ..milp import SOLVERS
+from ..policies import policy_names, takes_checkpoint
+from ..schema import ConfigError, build, parse_override, read_tree, set_dotted, show, spec
+
 MILP_MODELS = ("milp_paper", "milp_oracle", "milp_static")
 FIGURES = ("pollen", "efficiency", "hd_percent", "flowers")
 
 
 @dataclass(frozen=True)
 class EnvSpec:
-    config: str = _spec()               # config file or preset (e.g. default, all_hard)
+    config: str = spec()               # config file or preset (e.g. default, all_hard)
 
 
 @dataclass(frozen=True)
 class MilpSpec:
-    solver: str = _spec(choices=("cbc", "highs"))
-    time_limit: float = _spec(0.0, None, lo_open=True)   # seconds per solve
-    gap: float = _spec(0.0, 1.0)                         # relative gap to stop at (0: optimal)
+    solver: str = spec(choices=SOLVERS)
+    time_limit: float = spec(0.0, None, lo_open=True)   # seconds per solve
+    gap: float = spec(0.0, 1.0)                         # relative gap to stop at (0: optimal)
 
 
 @dataclass(frozen=True)
 class _Fields:
-    name: str = _spec()
+    name: str = spec()
     env: EnvSpec
-    models: tuple[str, ...] = _spec()
-    horizons: tuple[int, ...] = _spec(1, 1000000)
-    scenarios: int = _spec(1, 100000)
-    runs: int = _spec(1, 10000)
-    seed: int = _spec(0, 2**62)
+    models: tuple[str, ...] = spec()
+    horizons: tuple[int, ...] = spec(1, 1000000)
+    scenarios: int = spec(1, 100000)
+    runs: int = spec(1, 10000)
+    seed: int = spec(0, 2**62)
     milp: MilpSpec
-    workers: int = _spec(0, 4096)
-    out: str = _spec()
+    workers: int = spec(0, 4096)
+    out: str = spec()                   # the run folder: results and the cell cache
+
+    def check(self, source: str) -> None:
+        known = known_models()
+        for i, m in enumerate(self.models):
+            if m not in known:
+                raise ConfigError(f"{source}: models[{i}]: unknown model {m!r} (known: "
+                                  f"{', '.join(known)})")
+        if len(set(self.models)) != len(self.models):
+            raise ConfigError(f"{source}: models: a model is listed twice")
+        if list(self.horizons) != sorted(set(self.horizons)):
+            raise ConfigError(f"{source}: horizons: expected increasing values without "
+                              f"repeats")
 
 
 @dataclass(frozen=True)
@@ -65,7 +80,7 @@ class Experiment:
     checkpoints: tuple[tuple[str, str], ...]  # learned model -> weights file
     recordings: tuple[str, ...]
     workers: int                              # 0: every core
-    out: str
+    out: str                                  # the run folder (e.g. runs/study/<name>)
     source: str
 
     @property
@@ -94,9 +109,13 @@ class Experiment:
 
 
 def known_models() -> tuple[str, ...]:
-    """The models an experiment may name: ours, and any policy registered in make_policy."""
-    from ..policies import POLICIES
-    return tuple(dict.fromkeys(POLICY_MODELS + tuple(POLICIES) + MILP_MODELS))
+    """The models an experiment may name: every policy make_policy knows, and the MILPs."""
+    return (*policy_names(), *MILP_MODELS)
+
+
+def learned_models() -> tuple[str, ...]:
+    """The models that take a checkpoint (the learned ones, registered by bee_agents)."""
+    return tuple(m for m in policy_names() if takes_checkpoint(m))
 
 
 def load_experiment(path: str | os.PathLike, overrides: Iterable[str] = ()) -> Experiment:
@@ -104,11 +123,11 @@ def load_experiment(path: str | os.PathLike, overrides: Iterable[str] = ()) -> E
     file = Path(path)
     if not file.is_file():
         raise ConfigError(f"{path}: no such experiment file")
-    tree = _read_tree(file)
+    tree = read_tree(file)
     src = str(file)
     for text in overrides:
         key, value = parse_override(text)
-        _set_dotted(tree, key, value, "--set")
+        set_dotted(tree, key, value, "--set")
         src = f"{file} (with --set)"
     return from_tree(tree, src)
 
@@ -122,7 +141,7 @@ def from_tree(tree: Mapping[str, Any], src: str) -> Experiment:
         tree["env"] = env
     if not isinstance(env_overrides, Mapping):
         raise ConfigError(f"{src}: env.overrides: expected a mapping of dotted keys, "
-                          f"got {_show(env_overrides)}")
+                          f"got {show(env_overrides)}")
     figures = _names(tree.pop("figures", []), "figures", src, FIGURES)
     checkpoints = tree.pop("checkpoints", None) or {}
     if not isinstance(checkpoints, Mapping) or not all(
@@ -131,21 +150,12 @@ def from_tree(tree: Mapping[str, Any], src: str) -> Experiment:
     recordings = tree.pop("recordings", None) or []
     if not isinstance(recordings, list) or not all(isinstance(r, str) for r in recordings):
         raise ConfigError(f"{src}: recordings: expected a list of .mcap paths")
-    f = _build(_Fields, tree, "", src)
-
-    known = known_models()
-    for i, m in enumerate(f.models):
-        if m not in known:
-            raise ConfigError(f"{src}: models[{i}]: unknown model {m!r} (known: "
-                              f"{', '.join(known)})")
-    if len(set(f.models)) != len(f.models):
-        raise ConfigError(f"{src}: models: a model is listed twice")
-    if list(f.horizons) != sorted(set(f.horizons)):
-        raise ConfigError(f"{src}: horizons: expected increasing values without repeats")
+    f = build(_Fields, tree, src)
+    learned = learned_models()
     for name in checkpoints:
-        if name not in LEARNED:
+        if name not in learned:
             raise ConfigError(f"{src}: checkpoints.{name}: only the learned models "
-                              f"({', '.join(LEARNED)}) take a checkpoint")
+                              f"({', '.join(learned) or 'none installed'}) take a checkpoint")
     overrides = tuple((str(k), v) for k, v in env_overrides.items())
     exp = Experiment(name=f.name, env_config=f.env.config, overrides=overrides,
                      models=f.models, horizons=f.horizons, scenarios=f.scenarios, runs=f.runs,
@@ -153,33 +163,30 @@ def from_tree(tree: Mapping[str, Any], src: str) -> Experiment:
                      checkpoints=tuple(checkpoints.items()), recordings=tuple(recordings),
                      workers=f.workers, out=f.out, source=src)
     try:
-        cfg = exp.env(f.horizons[0])
+        exp.env(f.horizons[0])
     except ConfigError as exc:
         raise ConfigError(f"{src}: env: {exc}") from None
-    for what, lo, n in _seen_in_training(cfg):
-        if f.seed < lo + n and lo < f.seed + f.scenarios:
+    held_out = set(range(f.seed, f.seed + f.scenarios))
+    for what, seeds in _seen_in_training():
+        if held_out.intersection(seeds):
             raise ConfigError(f"{src}: seed: scenario seeds {f.seed}..{f.seed + f.scenarios - 1}"
-                              f" overlap the {what} seeds {lo}..{lo + n - 1}; use held-out seeds")
+                              f" overlap the {what} seeds {min(seeds)}..{max(seeds)}; use "
+                              f"held-out seeds")
     return exp
 
 
-TRAIN_SEED_STRIDE = 1_000_003  # bee_agents: training episode seeds are seed*stride + episode
-
-
-def _seen_in_training(cfg: Config) -> list[tuple[str, int, int]]:
-    """(what, first seed, count) of the scenario seeds the learners train and validate on."""
-    t = cfg.training
-    out = [("training", t.seed * TRAIN_SEED_STRIDE, t.episodes)]
-    if hasattr(t, "eval_seed"):
-        out.append(("validation", t.eval_seed, getattr(t, "eval_scenarios", 1)))
-    return out
+def _seen_in_training() -> list[tuple[str, list[int]]]:
+    """(what, scenario seeds) the learners train and validate on (the `training` section of
+    config/learners.yaml, bee_agents.config)."""
+    t = load_learner_config().training
+    return [("training", t.episode_seeds(0, t.episodes)), ("validation", t.validation_seeds())]
 
 
 def _names(value: Any, key: str, src: str, choices: tuple[str, ...]) -> tuple[str, ...]:
     if value is None:
         return ()
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise ConfigError(f"{src}: {key}: expected a list of names, got {_show(value)}")
+        raise ConfigError(f"{src}: {key}: expected a list of names, got {show(value)}")
     for i, v in enumerate(value):
         if v not in choices:
             raise ConfigError(f"{src}: {key}[{i}]: expected one of {', '.join(choices)}, "

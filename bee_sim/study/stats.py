@@ -8,7 +8,8 @@ between the per-instance values of two models in the same cell.
 from __future__ import annotations
 
 import itertools
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class Cells:
 
 def ranksum_p(a: np.ndarray, b: np.ndarray) -> float:
     """Two-sided Wilcoxon rank-sum p-value; 1.0 when both samples are one constant."""
-    from scipy.stats import ranksums
+    from scipy.stats import ranksums  # slow to import (0.7 s): only when a test is run
     if not a.size or not b.size:
         return float("nan")
     if np.ptp(np.concatenate([a, b])) == 0:

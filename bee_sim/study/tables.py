@@ -10,9 +10,10 @@ files hold the same numbers in long form (one row per horizon and model, or pair
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from .stats import METRICS, Cells, format_p, pairs, priority_metric, ranksum_p
 
@@ -39,7 +40,7 @@ class Table:
                "|" + "|".join("---:" for _ in self.header) + "|"]
         out += ["| " + " | ".join(r) + " |" for r in self.rows]
         if self.notes:
-            out += [""] + self.notes
+            out += ["", *self.notes]
         return "\n".join(out) + "\n"
 
     def write(self, folder: Path, stem: str) -> list[Path]:
@@ -91,16 +92,15 @@ class Tables:
                       for f in metrics.values()]
                 qs = [ranksum_p(self.c.scenario_means(a, T, f), self.c.scenario_means(b, T, f))
                       for f in metrics.values()]
-                rows.append([str(T), f"{name(a)} vs {name(b)}"]
-                            + [format_p(p) for p in ps + qs])
-                csv_rows += [[T, a, b, k, p, q] for k, p, q in zip(metrics, ps, qs)]
+                rows.append([str(T), f"{name(a)} vs {name(b)}", *(format_p(p) for p in ps + qs)])
+                csv_rows += [[T, a, b, k, p, q] for k, p, q in zip(metrics, ps, qs, strict=True)]
         n = {len(self.c.values(m, T, METRICS["pollen"])) for m in self.policies for T in self.T}
         k = {len(self.c.scenario_means(m, T, METRICS["pollen"])) for m in self.policies
              for T in self.T}
-        notes = [f"Two-sided Wilcoxon rank-sum tests (scipy.stats.ranksums): over the "
-                 f"{'/'.join(map(str, sorted(n)))} instances of each model per cell (the "
-                 f"paper's protocol), and over its {'/'.join(map(str, sorted(k)))} "
-                 f"per-scenario means."]
+        notes = [(f"Two-sided Wilcoxon rank-sum tests (scipy.stats.ranksums): over the "
+                  f"{'/'.join(map(str, sorted(n)))} instances of each model per cell (the "
+                  f"paper's protocol), and over its {'/'.join(map(str, sorted(k)))} "
+                  f"per-scenario means.")]
         return Table(title, header, rows, notes,
                      ["T", "model_a", "model_b", "metric", "p", "p_scenario_means"], csv_rows)
 
@@ -114,18 +114,18 @@ class Tables:
     # ------------------------------------------------------------------ tables
 
     def table6(self) -> tuple[Table, Table]:
-        pm = lambda m, s: f"{m:.1f} ± {s:.1f}"  # noqa: E731
-        one = lambda m, s: f"{m:.1f}"  # noqa: E731
+        pm = lambda m, s: f"{m:.1f} ± {s:.1f}"
+        one = lambda m, s: f"{m:.1f}"
         header = ["T"] + [f"pollen {name(m)}" for m in self.models] \
             + [f"flowers {name(m)}" for m in self.models] \
             + [f"HD% {name(m)}" for m in self.models]
         rows, csv_rows = [], []
         for T in self.T:
             pollen = self._group(T, self.models, METRICS["pollen"], pm)
-            pollen = [p + self._dagger(T, m) for p, m in zip(pollen, self.models)]
-            rows.append([str(T)] + pollen
-                        + self._group(T, self.models, METRICS["flowers"], one)
-                        + self._group(T, self.models, METRICS["hd_percent"], one))
+            pollen = [p + self._dagger(T, m) for p, m in zip(pollen, self.models, strict=True)]
+            rows.append([str(T), *pollen,
+                         *self._group(T, self.models, METRICS["flowers"], one),
+                         *self._group(T, self.models, METRICS["hd_percent"], one)])
             for m in self.models:
                 if not self.c.has(m, T):
                     continue
@@ -133,8 +133,8 @@ class Tables:
                                                                       "hd_percent")]
                 csv_rows.append([T, m, *vals[0], *vals[1], *vals[2],
                                  len(self.c.values(m, T, METRICS["pollen"]))])
-        notes = ["Mean ± std over scenarios × runs. **Bold**: best policy per column group; "
-                 "†: mean pollen above the paper MILP's (perfect information, no failures)."]
+        notes = [("Mean ± std over scenarios × runs. **Bold**: best policy per column group; "
+                  "†: mean pollen above the paper MILP's (perfect information, no failures).")]
         t = Table("Table 6. Pollen harvested (mean ± std), flowers harvested, HD%", header,
                   rows, notes, ["T", "model", "pollen_mean", "pollen_std", "flowers_mean",
                                 "flowers_std", "hd_mean", "hd_std", "n"], csv_rows)
@@ -149,20 +149,20 @@ class Tables:
         return self.policies + later
 
     def _ratios(self, T: int, ref: str) -> dict[str, float]:
-        mean = lambda m: self.c.mean_std(m, T, METRICS["pollen"])[0]  # noqa: E731
+        mean = lambda m: self.c.mean_std(m, T, METRICS["pollen"])[0]
         base = mean(ref)
         return {m: (100 * mean(m) / base if base else float("nan"))
                 for m in self._ratio_members(ref)}
 
     def table7(self) -> tuple[Table, Table]:
-        one = lambda m, s: f"{m:.1f}"  # noqa: E731
+        one = lambda m, s: f"{m:.1f}"
         header = ["T"] + [f"eff. % {name(m)}" for m in self.models]
         for ref in self.milps:
             header += [f"% of {name(ref)}: {name(m)}" for m in self._ratio_members(ref)]
         header += [f"HD% {name(m)}" for m in self.models]
         rows, csv_rows = [], []
         for T in self.T:
-            row = [str(T)] + self._group(T, self.models, METRICS["efficiency"], one)
+            row = [str(T), *self._group(T, self.models, METRICS["efficiency"], one)]
             ratios = {ref: self._ratios(T, ref) for ref in self.milps}
             for ref, pct in ratios.items():
                 top = max((v for m, v in pct.items() if m in self.policies and v == v),
@@ -183,10 +183,10 @@ class Tables:
                             ("milp_paper", "milp_oracle", "milp_static")]
                     csv_rows.append([T, m, *eff, *pcts,
                                      self.c.mean_std(m, T, METRICS["hd_percent"])[0]])
-        notes = ["Harvest eff.: pollen as % of the pollen available (mean over instances). "
-                 "% of X: mean pollen as % of X's mean pollen on the same scenarios (the "
-                 "paper's \"% of MILP objective\"); †: above 100% of a MILP bound (paper or "
-                 "oracle; beating the static plan is expected). **Bold**: best policy."]
+        notes = [("Harvest eff.: pollen as % of the pollen available (mean over instances). "
+                  "% of X: mean pollen as % of X's mean pollen on the same scenarios (the "
+                  "paper's \"% of MILP objective\"); †: above 100% of a MILP bound (paper or "
+                  "oracle; beating the static plan is expected). **Bold**: best policy.")]
         t = Table("Table 7. Harvest efficiency, % of each MILP baseline, HD%", header, rows,
                   notes, ["T", "model", "efficiency_mean", "efficiency_std", "pct_of_milp_paper",
                           "pct_of_milp_oracle", "pct_of_milp_static", "hd_mean"], csv_rows)
@@ -197,7 +197,7 @@ class Tables:
     def table8(self) -> tuple[Table, Table]:
         levels = self._levels()
         header = ["T"]
-        for lv, rho in levels:
+        for _, rho in levels:
             header += [f"{LEVEL_NAMES.get(rho, rho)} (ρ={rho:g}) {name(m)}" for m in self.models]
         rows, csv_rows = [], []
         for T in self.T:
@@ -207,13 +207,12 @@ class Tables:
                 avail = {m: self.c.mean_std(m, T, a)[0] for m in self.models}
                 row += [g + f" / {avail[m]:.1f}" if g != "–" else g for g, m in
                         zip(self._group(T, self.models, h, lambda x, s: f"{x:.1f}"),
-                            self.models)]
-                for m in self.models:
-                    if self.c.has(m, T):
-                        csv_rows.append([T, m, rho, self.c.mean_std(m, T, h)[0], avail[m]])
+                            self.models, strict=True)]
+                csv_rows.extend([T, m, rho, self.c.mean_std(m, T, h)[0], avail[m]]
+                                for m in self.models if self.c.has(m, T))
             rows.append(row)
-        notes = ["Flowers harvested / available per scenario (means over instances). "
-                 "**Bold**: best policy within each priority group."]
+        notes = [("Flowers harvested / available per scenario (means over instances). "
+                  "**Bold**: best policy within each priority group.")]
         t = Table("Table 8. Flowers harvested by priority (harvested / available)", header,
                   rows, notes, ["T", "model", "priority", "harvested_mean", "available_mean"],
                   csv_rows)

@@ -3,10 +3,13 @@
     bee-sim milp RUN.mcap [--variants paper,oracle,static] [--solver cbc|highs]
     bee-sim milp --seed 7 --horizon 1000 [--config all_hard] [--set KEY=VALUE]
 
-With a recording, the scenario and the config are rebuilt from it and the recorded run's
-pollen is printed as a percentage of each variant. Errors (a missing or unreadable
-recording, a bad config, an unknown variant or solver, a solver that is not installed) are
-one line on stderr and exit status 2.
+Without a recording the scenario is generated from a world config. With one, the scenario
+and the config are the recording's and the recorded run's pollen is printed as a percentage
+of each variant. Reading a recording needs the ROS 2 layer (rclpy), which sits above this
+package, so the caller passes the reader in: `load_run(path) -> (scenario, config, recorded
+run or None)` (bee_sim.ros.recorded_run.load_run); without one a recording is an error.
+Errors (a missing or unreadable recording, a bad config, an unknown variant or solver, a
+solver that is not installed) are one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -14,28 +17,34 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-from ..config import Config, ConfigError, load_config
+from ..cliargs import add_config_arguments, config_from_args
+from ..config import Config, ConfigError
+from ..core import Scenario, generate
+from .solve import SOLVERS, SolveOptions
+from .variants import VARIANTS, VariantResult, parse_variants, solve_variants
+
+# What a recorded run scored: {"policy", "complete", "steps", "pollen", "failures_lost"}.
+Recorded = dict[str, Any]
+# path -> (scenario, config, recorded run or None if the recording was cut before its
+# summary); raises ValueError (one line) for a missing or unreadable recording.
+LoadRun = Callable[[str], tuple[Scenario, Config, Recorded | None]]
 
 
-class StudyError(ValueError):
-    """A study or MILP command that cannot run as asked; the message is one line."""
+class UnreadableRecordingError(ValueError):
+    """A recording this process cannot read; the message is one line."""
 
 
 def add_arguments(parser: argparse.ArgumentParser, recording_required: bool = False) -> None:
     """The options of the milp command (shared by bee-sim and the ros2 executable)."""
-    from ..milp import SOLVERS, VARIANTS
     parser.add_argument("recording", nargs=None if recording_required else "?",
                         help="a bee_sim MCAP recording (its scenario and config are used)")
     if not recording_required:
-        parser.add_argument("--config", default=None,
-                            help="config file or preset, without a recording (default: default)")
-        parser.add_argument("--set", dest="overrides", action="append", default=[],
-                            metavar="KEY=VALUE", help="override a config value")
-        parser.add_argument("--horizon", type=int, default=None, help="timesteps T")
-        parser.add_argument("--seed", type=int, default=7, help="scenario seed (default 7)")
+        add_config_arguments(parser, horizon=True, seed=7)
     parser.add_argument("--variants", default=",".join(VARIANTS),
                         help=f"comma-separated subset of {','.join(VARIANTS)} (default all)")
     parser.add_argument("--solver", default="cbc",
@@ -51,95 +60,79 @@ def add_arguments(parser: argparse.ArgumentParser, recording_required: bool = Fa
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def load_recording(path: str) -> tuple[Any, Config, dict | None]:
-    """(scenario, config, recorded run or None) of a bee_sim MCAP recording; StudyError if
-    it is missing or unreadable. The recorded run is None when the recording was cut before
-    its summary."""
-    from ..ros.recording import RecordingError, read_recording
+def register(subparsers: Any, load_run: LoadRun | None = None) -> None:
+    """Add `milp` to a command line's subcommands; `load_run` reads recordings."""
+    mp = subparsers.add_parser("milp", help="solve the MILP baselines of a scenario or of a "
+                               "recorded run (docs/milp.md)")
+    add_arguments(mp)
+    mp.set_defaults(func=partial(run, load_run=load_run))
+
+
+def read_run(path: str, load_run: LoadRun | None) -> tuple[Scenario, Config, Recorded | None]:
+    """`load_run(path)`, or a one-line error when the file is missing or no reader was given."""
+    if load_run is None:
+        if not Path(path).is_file():
+            raise UnreadableRecordingError(f"{path}: no such file")
+        raise UnreadableRecordingError(f"{path}: reading a recording needs the ROS 2 layer "
+                                  f"(bee_sim.ros), which this command was started without")
     try:
-        rec = read_recording(path)
-        scenario, cfg = _recorded_scenario(rec)
-        summary = rec.summary()
-    except RecordingError as exc:
-        raise StudyError(str(exc)) from None
-    if summary is None:
-        return scenario, cfg, None
-    try:
-        score = json.loads(summary.score_json)
-    except ValueError:
-        raise StudyError(f"{path}: the summary's score_json is not JSON") from None
-    return scenario, cfg, {"policy": summary.policy, "complete": bool(summary.complete),
-                           "steps": int(summary.steps), "pollen": float(score["pollen"]),
-                           "failures_lost": int(score.get("failures_lost", 0))}
+        return load_run(path)
+    except ImportError as exc:  # the reader's rclpy or mcap is not installed
+        raise UnreadableRecordingError(f"{path}: cannot read recordings here: {exc}") from None
 
 
-def _recorded_scenario(rec: Any) -> tuple[Any, Config]:
-    """The recording's (scenario, config). A recording made before the config schema grew
-    lacks the new keys; those take today's defaults (they cannot change the recorded world,
-    which the scenario record fixes), and any other problem is the recording's error."""
-    from ..ros.recording import RecordingError
-    try:
-        return rec.scenario()
-    except RecordingError:
-        msg = rec.scenario_msg()
-        if msg is None:
-            raise
-        import yaml
-        from ..config import _merge, _read_tree, resolve_path
-        try:
-            recorded = yaml.safe_load(msg.config_yaml) or {}
-        except yaml.YAMLError:
-            raise RecordingError(f"{rec.path}: the scenario's config is not YAML") from None
-        if not isinstance(recorded, dict):
-            raise
-        msg.config_yaml = yaml.safe_dump(_merge(_read_tree(resolve_path(None)), recorded))
-        from ..ros.convert import scenario_from_msg
-        try:
-            return scenario_from_msg(msg)
-        except Exception as exc:  # noqa: BLE001 - still bad: the recording's fault
-            raise RecordingError(f"{rec.path}: bad scenario message: "
-                                 f"{str(exc).splitlines()[0]}") from None
-
-
-def _scenario(args: argparse.Namespace) -> tuple[Any, Config, dict | None, str]:
-    """(scenario, config, recorded run or None, where it came from)."""
+def scenario_of(args: argparse.Namespace, load_run: LoadRun | None = None
+                ) -> tuple[Scenario, Config, Recorded | None, str]:
+    """(scenario, config, recorded run or None, where it came from) that `args` name."""
     if args.recording:
         if getattr(args, "overrides", None) or getattr(args, "config", None) or \
                 getattr(args, "horizon", None) is not None:
-            raise StudyError("--config, --set and --horizon apply only without a recording")
-        return (*load_recording(args.recording), str(args.recording))
-    from ..core import generate
-    overrides = list(args.overrides)
-    if args.horizon is not None:
-        overrides.append(f"env.horizon={args.horizon}")
-    cfg = load_config(args.config, overrides)
+            raise ConfigError("--config, --set and --horizon apply only without a recording")
+        return (*read_run(str(args.recording), load_run), str(args.recording))
+    cfg = config_from_args(args)
     return generate(cfg, args.seed), cfg, None, f"generated from {Path(cfg.source).name}"
 
 
-def percent_of(recorded: dict | None, results: dict) -> dict[str, float | None]:
-    """The recorded run's pollen as % of each variant's."""
+def percent_of(recorded: Recorded | None, results: dict[str, VariantResult]
+               ) -> dict[str, float | None]:
+    """The recorded run's pollen as % of each variant's (None where a variant gives 0)."""
     if recorded is None:
         return {}
     return {v: (100.0 * recorded["pollen"] / r.pollen if r.pollen else None)
             for v, r in results.items()}
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..milp import SolveOptions, parse_variants, solve_variants
-    variants = parse_variants(args.variants)
+def options_of(args: argparse.Namespace) -> SolveOptions:
     options = SolveOptions(solver=args.solver, time_limit=args.time_limit, gap=args.gap,
                            threads=args.threads, priority_weight=args.priority_weight)
     options.check()
-    scenario, cfg, recorded, origin = _scenario(args)
+    return options
+
+
+def run(args: argparse.Namespace, load_run: LoadRun | None = None) -> int:
+    """The milp command: solve the variants of the scenario `args` name and print them."""
+    variants = parse_variants(args.variants)
+    options = options_of(args)
+    scenario, cfg, recorded, origin = scenario_of(args, load_run)
+    report(scenario, cfg, recorded, origin, variants, options, as_json=args.json,
+           from_recording=bool(args.recording))
+    return 0
+
+
+def report(scenario: Scenario, cfg: Config, recorded: Recorded | None, origin: str,
+           variants: tuple[str, ...], options: SolveOptions, as_json: bool = False,
+           from_recording: bool = False) -> dict[str, VariantResult]:
+    """Solve `variants` of an already loaded scenario and print them (one JSON object, or a
+    table and the recorded run as % of each variant); returns the results."""
     results = solve_variants(cfg, scenario, variants, options)
     percent = percent_of(recorded, results)
-    if args.json:
+    if as_json:
         print(json.dumps({"source": origin, "seed": scenario.seed, "horizon": scenario.horizon,
                           "pollen_available": float(scenario.pollen.sum()),
                           "variants": {v: r.to_dict() | {"score": r.score.to_dict()}
                                        for v, r in results.items()},
                           "recorded": recorded, "recorded_percent_of": percent or None}))
-        return 0
+        return results
     print(f"milp: {origin}: seed {scenario.seed}, {scenario.grid}x{scenario.grid} grid, "
           f"{scenario.n_bees} bees, {scenario.n_flowers} flowers, T={scenario.horizon}, "
           f"pollen available {scenario.pollen.sum():.0f}; solver {options.solver}")
@@ -154,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
             f"plan replayed gives {r.pollen:.1f}, MILP {s.pollen:.1f}"
         print(f"  {v:<8} {s.pollen:>8.1f} {s.bound:>8.1f} {100 * s.gap:>6.2f}% "
               f"{s.solve_s:>7.2f}s  {s.status}; {check}")
-    if args.recording and recorded is None:
+    if from_recording and recorded is None:
         print("recorded run: no summary (the recording was cut), nothing to compare")
     elif recorded is not None:
         parts = ", ".join(f"{p:.1f}% of {v}" if p is not None else f"n/a of {v}"
@@ -163,14 +156,15 @@ def run(args: argparse.Namespace) -> int:
         lost = f"; {recorded['failures_lost']} agents lost" if recorded["failures_lost"] else ""
         print(f"recorded run: policy {recorded['policy'] or '?'}{state}{lost}, pollen "
               f"{recorded['pollen']:.1f} = {parts}")
-    return 0
+    return results
 
 
-def main_with_errors(prog: str, args: argparse.Namespace) -> int:
+def main_with_errors(prog: str, args: argparse.Namespace,
+                     load_run: LoadRun | None = None) -> int:
     """Run, turning every expected error into one line on stderr and exit status 2."""
     try:
-        return run(args)
-    except (ConfigError, ValueError, OSError) as exc:
+        return run(args, load_run)
+    except (ValueError, OSError) as exc:   # ConfigError, MilpError, UnreadableRecordingError
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"{prog}: error: {text}", file=sys.stderr)
         return 2

@@ -1,0 +1,154 @@
+"""The step protocol of the world node: one episode in lockstep (docs/ros.md).
+
+Each step:
+  1. collect: publish each active bee's observation on that bee's topic and wait until every
+     active bee has answered or the step's deadline passes (a bee that misses it does nothing
+     that step, counted late; in real time, `--rate`, the step lasts to its tick);
+  2. apply: the actions through the core; if bees claimed orphans, the claims are settled
+     (bee_sim.ros.settlement) and applied; the step record and failure events go out;
+  3. after: bees whose agents went silent are failed as "lost"; markers; progress.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from bee_interfaces.msg import FailureEvent, StepRecord
+from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World
+from bee_sim.core.claims import adoptions
+
+from . import topics
+from .convert import observation_to_msg
+from .markers import Markers
+from .node_util import log, spin_until
+from .peers import Peers
+from .settlement import ClaimSettlement
+from .validation import Inbox
+
+
+class Lockstep:
+    """Plays the world's episode with the agents; keeps what the summary JSON reports."""
+
+    def __init__(self, world: World, inbox: Inbox, peers: Peers, settlement: ClaimSettlement,
+                 publish: Callable[[topics.Topic, Any], None], markers: Markers,
+                 step_timeout: float):
+        self.world, self.inbox, self.peers, self.settlement = world, inbox, peers, settlement
+        self.publish, self.markers, self.step_timeout = publish, markers, step_timeout
+        self.late = 0
+        self.applied: list[list[int]] = []  # the action of every bee at every step
+        self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
+        self.step_seconds: list[float] = []  # observations out to step applied, per step
+
+    def run(self, executor, rate: float | None, progress: bool,
+            frame_hook: Callable[[World], None] | None = None) -> None:
+        """Play the episode to the horizon, or until every bee has failed."""
+        w = self.world
+        tick = time.monotonic()
+        if frame_hook:
+            frame_hook(w)
+        while w.t < w.horizon and w.alive[0].any():
+            step_start = time.perf_counter()
+            if rate:  # one step per tick; after a stall, restart the schedule from now
+                tick = max(tick + 1.0 / rate, time.monotonic())
+            acts, claimers = self.collect_actions(executor, deadline=(
+                tick if rate else time.monotonic() + self.step_timeout), hold=bool(rate))
+            res = self.apply_step(executor, acts, claimers)
+            self.step_seconds.append(time.perf_counter() - step_start)
+            self.after_step(res, progress)
+            if frame_hook:
+                frame_hook(w)
+
+    def collect_actions(self, executor, deadline: float, hold: bool
+                        ) -> tuple[np.ndarray, list[int]]:
+        """Send this step's observations; wait for every active bee (re-sending to the
+        silent ones) until the deadline. In real time (`hold`), the step lasts to its tick."""
+        w, inbox = self.world, self.inbox
+        t = w.t
+        inbox.open_step(t)
+        active = [int(i) for i in np.flatnonzero(w.alive[0])]
+        for i in active:
+            self.publish(topics.observation(i), observation_to_msg(w.obs, i, t))
+        resend_every = min(0.25, self.step_timeout / 4)
+        last_send = time.monotonic()
+
+        def resend() -> None:
+            nonlocal last_send
+            if time.monotonic() - last_send > resend_every:
+                for i in active:
+                    if i not in inbox.actions:
+                        self.publish(topics.observation(i),
+                                     observation_to_msg(w.obs, i, t, resend=True))
+                last_send = time.monotonic()
+
+        def all_in() -> bool:  # every active bee answered, or is gone
+            if len(inbox.actions) == len(active):
+                return True
+            return all(i in inbox.actions or self.peers.is_lost(i) for i in active)
+
+        spin_until(executor, all_in, max(0.0, deadline - time.monotonic()),
+                   tick=0.001 if hold else 0.002, on_tick=resend)
+        if hold:
+            spin_until(executor, lambda: False, max(0.0, deadline - time.monotonic()))
+        acts = np.full((1, w.N), DO_NOTHING, dtype=np.int64)
+        claimers = []
+        for i in active:
+            if i in inbox.actions:
+                acts[0, i], claimed = inbox.actions[i]
+                if claimed:
+                    claimers.append(i)
+            else:
+                self.late += 1  # missed the deadline: does nothing this step
+        return acts, claimers
+
+    def apply_step(self, executor, acts: np.ndarray, claimers: list[int]) -> StepResult:
+        """Apply the actions through the core, with the settled claims if bees claimed."""
+        w, t = self.world, self.inbox.step
+        self.applied.append(acts[0].tolist())
+        pending = w.begin_step(acts)
+        winners = None
+        if claimers and w.obs.orphan_mask.any():
+            winners = self.settlement.settle(executor, t, claimers)
+        assigned = [] if winners is None else adoptions(w.obs.orphan_ids[0], winners[0])
+        owner_before = w.owner[0].copy()
+        res = w.end_step(pending, winners=winners)
+        self.adopted += [(t, int(w.owner[0, j]), int(j))
+                         for j in np.flatnonzero(w.owner[0] != owner_before)]
+        self.publish(topics.STEPS, StepRecord(
+            step=t, actions=[int(a) for a in acts[0]], acted=[bool(x) for x in res.acted[0]],
+            adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
+            rewards=[float(r) for r in res.reward[0]]))
+        for i in np.flatnonzero(res.failed[0]):
+            self.announce_failure(int(i))
+        return res
+
+    def after_step(self, res: StepResult, progress: bool) -> None:
+        """Fail the bees whose agents went silent; markers; progress."""
+        w = self.world
+        lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.peers.is_lost(int(i))]
+        if lost and not res.done:
+            w.lose(0, lost)
+            for i in lost:
+                log("world", f"bee {i} is lost (its agent stopped answering): its tasks "
+                             f"are orphans now")
+                self.announce_failure(i)
+        self.markers(w)
+        if progress and (w.t % max(1, w.horizon // 10) == 0 or w.t == w.horizon):
+            s = w.score(0)
+            log("world", f"step {w.t}/{w.horizon}  pollen {s.pollen:.0f}  flowers {s.flowers}  "
+                         f"failures {s.failures}  adopted {s.orphans_adopted}  late {self.late}")
+
+    def announce_failure(self, bee: int) -> None:
+        w = self.world
+        orphaned = np.flatnonzero((w.owner[0] == bee) & ~w.harvested[0])
+        self.publish(topics.FAILURES, FailureEvent(step=w.t, bee=bee,
+                                                   cause=CAUSES[int(w.cause[0, bee])],
+                                                   orphaned=[int(j) for j in orphaned]))
+
+    def played(self) -> dict[str, Any]:
+        """What was played: every bee's action per step, the adoptions, the step times."""
+        return {"actions": self.applied, "adoptions": self.adopted,
+                "step_seconds": self.step_seconds}

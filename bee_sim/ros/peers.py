@@ -1,0 +1,78 @@
+"""Who the world is playing with: the start-up handshake, and whether each agent is still there.
+
+The world starts the episode once every agent and the retask node have said hello (a matched
+subscription is not yet a ready one). During the episode an agent counts as lost when it has
+not answered for `lost_timeout`, or sooner when its action publisher's liveliness is gone and it
+has been silent for longer than the liveliness lease.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from . import topics
+from .node_util import PeerLiveliness, spin_until
+
+
+class Peers:
+    """The hellos heard so far, and each agent's liveliness and time of its last answer."""
+
+    def __init__(self, n_bees: int, lost_timeout: float):
+        self.n_bees = n_bees
+        self.lost_timeout = lost_timeout
+        # grace 0: `is_lost` does the waiting, against the time of the last answer
+        self.liveliness = [PeerLiveliness(grace=0.0) for _ in range(n_bees)]
+        self.hello_agents: set[int] = set()
+        self.hello_retask = False
+        self.last_answer = np.full(n_bees, np.inf)  # monotonic time of each bee's last answer
+
+    # ------------------------------------------------------------------ start-up
+
+    def greet_agent(self, bee: int) -> None:
+        self.hello_agents.add(bee)
+
+    def greet_retask(self) -> None:
+        self.hello_retask = True
+
+    @property
+    def ready(self) -> bool:
+        return len(self.hello_agents) == self.n_bees and self.hello_retask
+
+    def wait(self, executor, timeout: float, spawned: bool,
+             relatch: Callable[[], None]) -> None:
+        """Spin until every peer has said hello; `relatch()` every second for peers that
+        joined before discovery. Raises TimeoutError naming who is missing."""
+        last = time.monotonic()
+
+        def keep_latching() -> None:
+            nonlocal last
+            if time.monotonic() - last > 1.0:
+                relatch()
+                last = time.monotonic()
+
+        if not spin_until(executor, lambda: self.ready, timeout, on_tick=keep_latching):
+            missing = sorted(set(range(self.n_bees)) - self.hello_agents)
+            parts = ([f"agents {missing}"] if missing else []) + \
+                ([] if self.hello_retask else ["the retask node"])
+            raise TimeoutError(f"no hello from {' and '.join(parts)} after {timeout:.0f} s"
+                               + ("" if spawned else " (started with --no-spawn: are they running "
+                                                     "in this ROS_DOMAIN_ID?)"))
+
+    # ------------------------------------------------------------------ the episode
+
+    def start_clock(self) -> None:
+        """The episode starts: every agent counts as having just answered."""
+        self.last_answer[:] = time.monotonic()
+
+    def answered(self, bee: int) -> None:
+        self.last_answer[bee] = time.monotonic()
+
+    def is_lost(self, bee: int) -> bool:
+        """Silent for lost_timeout, or silent for longer than the liveliness lease with its
+        liveliness gone (a busy machine can let a lease lapse for a live agent)."""
+        silent = time.monotonic() - self.last_answer[bee]
+        lease = topics.LEASE.nanoseconds / 1e9
+        return silent > self.lost_timeout or (self.liveliness[bee].gone and silent > 1.5 * lease)
