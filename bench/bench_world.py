@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from bee_sim.config import load_config
+from bee_sim.cliargs import add_config_arguments, config_from_args
 from bee_sim.env import BeeForagingEnv
 from bee_sim.vector_env import VectorBeeEnv
 
@@ -70,9 +70,9 @@ def bench_batched(cfg, batch: int, steps: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=2000, help="single-env steps")
-    parser.add_argument("--config", default=None)
+    add_config_arguments(parser, horizon=False, seed=None)
     args = parser.parse_args()
-    cfg = load_config(args.config)
+    cfg = config_from_args(args)
     result = {
         "bench": "world",
         "config": cfg.source,

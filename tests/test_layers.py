@@ -207,25 +207,26 @@ def test_each_layer_keeps_off_the_heavy_packages_that_are_not_its_own():
     assert not bad, "\n".join(sorted(set(bad)))
 
 
+def _loaded_after(statements: str, watch: tuple[str, ...]) -> list[str]:
+    """Which of `watch` a fresh interpreter has loaded after running `statements`."""
+    code = (f"import sys; {statements}; "
+            f"print(','.join(m for m in {watch!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    return [m for m in out.stdout.strip().split(",") if m]
+
+
 @pytest.mark.parametrize("module", ["bee_sim.core", "bee_sim.config", "bee_sim.policies",
                                     "bee_sim.episode", "bee_sim.vector_env"])
 def test_the_world_library_loads_neither_rclpy_nor_torch(module):
-    code = (f"import sys, {module}; from bee_sim.policies import make_policy; "
-            "from bee_sim.config import load_config; make_policy('greedy', load_config()); "
-            "bad = [m for m in ('rclpy', 'torch', 'bee_agents', 'bee_retask') "
-            "if m in sys.modules]; print(','.join(bad))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=ROOT)
-    assert out.stdout.strip() == ""
+    run_greedy = (f"import {module}; from bee_sim.policies import make_policy; "
+                  "from bee_sim.config import load_config; make_policy('greedy', load_config())")
+    assert _loaded_after(run_greedy, ("rclpy", "torch", "bee_agents", "bee_retask")) == []
 
 
 def test_the_core_loads_no_env_api():
-    code = ("import sys, bee_sim.core, bee_sim.config; "
-            "bad = [m for m in ('rclpy', 'torch', 'pettingzoo', 'gymnasium') if m in sys.modules]; "
-            "print(','.join(bad))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=ROOT)
-    assert out.stdout.strip() == ""
+    assert _loaded_after("import bee_sim.core, bee_sim.config",
+                         ("rclpy", "torch", "pettingzoo", "gymnasium")) == []
 
 
 def test_a_cycle_and_an_upward_import_would_be_caught():
