@@ -33,6 +33,7 @@ from bee_sim.schema import (
     merge,
     override_pairs,
     read_tree,
+    schema,
     set_dotted,
     show,
     spec,
@@ -46,7 +47,7 @@ __all__ = ["ALGOS", "SEED_STRIDE", "AgentConfig", "ConfigError", "DDQNConfig", "
 # ---------------------------------------------------------------------------- schema
 
 
-@dataclass(frozen=True)
+@schema
 class AgentConfig:
     """What DDQN and PG share: their networks' shape, the return, the learning signal."""
     SECTION: ClassVar[str]
@@ -71,7 +72,7 @@ class AgentConfig:
                               f"{self.SECTION}.embed_dim={self.embed_dim}, got {self.heads}")
 
 
-@dataclass(frozen=True)
+@schema
 class DDQNConfig(AgentConfig):
     SECTION: ClassVar[str] = "ddqn"
 
@@ -92,7 +93,7 @@ class DDQNConfig(AgentConfig):
             raise ConfigError(f"{source}: ddqn.epsilon_end: expected <= ddqn.epsilon_start")
 
 
-@dataclass(frozen=True)
+@schema
 class PGConfig(AgentConfig):
     SECTION: ClassVar[str] = "pg"
 
@@ -109,7 +110,7 @@ class PGConfig(AgentConfig):
 SEED_STRIDE = 1_000_003
 
 
-@dataclass(frozen=True)
+@schema
 class TrainingConfig:
     episodes: int = spec(1, 10**9)
     seed: int = spec(0, 2**63 - 1)

@@ -7,14 +7,12 @@ naming the file and the key. The claim rule the net's scores meet is the world's
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from bee_sim.schema import ConfigError, spec
+from bee_sim.schema import ConfigError, schema, spec
 
 SECTION = "retask_net"
 
 
-@dataclass(frozen=True)
+@schema
 class RetaskNetConfig:
     embed_dim: int = spec(4, 65536)
     heads: int = spec(1, 1024)

@@ -21,25 +21,25 @@ from bee_agents.config import load_learner_config
 from ..config import Config, load_config
 from ..milp import SOLVERS
 from ..policies import policy_names, takes_checkpoint
-from ..schema import ConfigError, build, parse_override, read_tree, set_dotted, show, spec
+from ..schema import ConfigError, build, parse_override, read_tree, schema, set_dotted, show, spec
 
 MILP_MODELS = ("milp_paper", "milp_oracle", "milp_static")
 FIGURES = ("pollen", "efficiency", "hd_percent", "flowers")
 
 
-@dataclass(frozen=True)
+@schema
 class EnvSpec:
     config: str = spec()               # config file or preset (e.g. default, all_hard)
 
 
-@dataclass(frozen=True)
+@schema
 class MilpSpec:
     solver: str = spec(choices=SOLVERS)
     time_limit: float = spec(0.0, None, lo_open=True)   # seconds per solve
     gap: float = spec(0.0, 1.0)                         # relative gap to stop at (0: optimal)
 
 
-@dataclass(frozen=True)
+@schema
 class _Fields:
     name: str = spec()
     env: EnvSpec
