@@ -144,5 +144,10 @@ def make_policy(name: str, cfg: Config, seed: int | None = 0,
             "workspace (colcon build) or `pip install -e .`")
         raise ValueError(f"unknown policy {name!r}: expected one of "
                          f"{', '.join(policy_names())}{hint}")
-    factory: Callable[..., Policy] = ep.load()
+    try:
+        factory: Callable[..., Policy] = ep.load()
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"policy {name!r} needs the package {exc.name!r}, which is not "
+                         f"installed (the learned policies: pip install 'bee_sim[learners]')"
+                         ) from None
     return factory(cfg, seed, checkpoint=checkpoint)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from importlib.metadata import EntryPoint
+
 import numpy as np
 import pytest
 from conftest import hand_scenario
 
+from bee_sim import policies
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
@@ -81,3 +84,17 @@ def test_policies_see_only_local_observations(default_cfg):
             one = type(world.obs)(**{k: (v[:, i:i + 1] if k != "orphan_ids" else v)
                                      for k, v in world.obs.__dict__.items()})
             assert policy.act(one)[0][0, 0] == full[0, i]
+
+
+def test_registered_policies_come_from_entry_points(monkeypatch, tiny_cfg):
+    """The learned policies register through `bee_sim.policies` entry points; one whose
+    package is missing (torch, say) is a one-line error naming what to install."""
+    assert {"ddqn", "pg"} <= set(policies.policy_names())
+    assert policies.takes_checkpoint("pg") and not policies.takes_checkpoint("greedy")
+    ghost = EntryPoint(name="ghost", value="no_such_package_here.policy:make",
+                       group=policies.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(policies, "_registered", lambda: {"ghost": ghost})
+    with pytest.raises(ValueError, match="needs the package 'no_such_package_here'"):
+        make_policy("ghost", tiny_cfg)
+    with pytest.raises(ValueError, match="--checkpoint applies to the learned policies"):
+        make_policy("greedy", tiny_cfg, checkpoint="x.pt")
