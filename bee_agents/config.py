@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 from bee_retask.config import RetaskNetConfig
-from bee_sim.config import Config, config_dir, load_config, resolve_path
+from bee_sim.config import Config, config_dir, load_config, resolve_path, shipped_dirs
 from bee_sim.config import from_record as world_from_record
 from bee_sim.schema import (
     ConfigError,
@@ -219,17 +218,10 @@ def learners_file(name: str | os.PathLike | None = None) -> Path:
     return config_dir() / "learners.yaml" if name is None else resolve_path(name)
 
 
-CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
-
-
 def default_checkpoint(algo: str) -> Path:
-    """The shipped checkpoint of `algo`: checkpoints/<algo>.pt in the checkout (the symlink
-    install shares it), else the installed share/bee_sim/checkpoints."""
-    name = Path("checkpoints") / f"{algo}.pt"
-    candidates = [CHECKPOINT_DIR / f"{algo}.pt", Path(sys.prefix) / "share" / "bee_sim" / name]
-    candidates += [Path(prefix) / "share" / "bee_sim" / name
-                   for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
-                   if prefix]
+    """The shipped checkpoint of `algo`: checkpoints/<algo>.pt in the checkout, else in the
+    installed share/bee_sim/checkpoints (the first path when none exists)."""
+    candidates = [d / f"{algo}.pt" for d in shipped_dirs("checkpoints")]
     return next((c for c in candidates if c.is_file()), candidates[0])
 
 

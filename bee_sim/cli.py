@@ -3,7 +3,8 @@
     bee-sim episode --policy greedy --seed 7 [--render out.gif] [--set env.horizon=400]
     bee-sim scenario --seed 7 [--out scenario.json]
     bee-sim train --algo pg                 (bee_agents.cli)
-    bee-sim evaluate | milp                 (bee_sim.study.cli)
+    bee-sim milp                            (bee_sim.milp.command)
+    bee-sim evaluate                        (bee_sim.study.cli)
 
 Every command of every layer is registered here, in one place. A bad config, a bad value or
 a missing file is one line on stderr and exit status 2.
@@ -24,6 +25,7 @@ from .cliargs import add_config_arguments, config_from_args
 from .config import Config, ConfigError
 from .core import Scenario, World, generate
 from .episode import run_episode
+from .milp import command as milp_command
 from .policies import make_policy, policy_names
 from .render import GifRecorder, save_png
 from .study import cli as study_cli
@@ -129,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bee-sim", description="The bee-foraging world.")
     sub = parser.add_subparsers(dest="command", required=True)
     train_cli.register(sub)
+    milp_command.register(sub, load_run=_load_run)
     study_cli.register(sub, load_run=_load_run)
 
     ep = sub.add_parser("episode", help="run one in-process episode and print its score")

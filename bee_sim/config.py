@@ -41,6 +41,7 @@ __all__ = [
     "from_record",
     "load_config",
     "resolve_path",
+    "shipped_dirs",
     "world_tree",
 ]
 
@@ -198,15 +199,22 @@ def from_record(tree: Mapping[str, Any], source: str = "<record>") -> Config:
 
 # ---------------------------------------------------------------------------- loading
 
+def shipped_dirs(name: str) -> list[Path]:
+    """Where a folder the package ships (config, checkpoints) may be, in the order to look:
+    the checkout's (a symlink install shares it), then share/bee_sim/<name> of this Python
+    prefix and of every ament prefix."""
+    prefixes = [sys.prefix, *(p for p in os.environ.get("AMENT_PREFIX_PATH", "")
+                               .split(os.pathsep) if p)]
+    return [Path(__file__).resolve().parents[1] / name,
+            *(Path(prefix) / "share" / "bee_sim" / name for prefix in prefixes)]
+
+
 def config_dir() -> Path:
-    """Where the shipped presets live: the checkout's config/, or the installed share dir."""
+    """Where the shipped presets live: $BEE_SIM_CONFIG_DIR, the checkout's config/, or the
+    installed share dir."""
     env = os.environ.get("BEE_SIM_CONFIG_DIR")
     candidates = [Path(env)] if env else []
-    candidates += [Path(__file__).resolve().parents[1] / "config",
-                   Path(sys.prefix) / "share" / "bee_sim" / "config"]
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / "share" / "bee_sim" / "config")
+    candidates += shipped_dirs("config")
     for path in candidates:
         if (path / "default.yaml").is_file():
             return path

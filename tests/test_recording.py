@@ -41,6 +41,7 @@ from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.ros import inspect_main, replay_main, topics
 from bee_sim.ros.convert import observation_to_msg, scenario_to_msg, summary_msg
+from bee_sim.ros.recorded_run import load_run
 from bee_sim.ros.recording import (
     Recorder,
     RecordingError,
@@ -203,6 +204,23 @@ def test_read_recording_gives_the_counts_and_the_scenario(recorded, cfg):
     assert (rec.start_ns, rec.end_ns) == (T0, T0 + 41 * DT)
     topic, msg, stamp = next(iter(rec.messages([topics.STEPS.name])))
     assert topic == topics.STEPS.name and isinstance(msg, StepRecord) and stamp == T0 + DT
+
+
+def test_a_recording_of_an_older_version_still_reads_as_a_run(cfg, tmp_path):
+    """A scenario message written before the config split holds the learners' sections and
+    lacks keys added since: the recording and the MILP's recorded run read it all the same."""
+    scenario = generate(cfg, SEED)
+    msg = scenario_to_msg(scenario, cfg, "greedy")
+    old = cfg.to_dict()
+    del old["flowers"]["soft_early_yield"]
+    old["ddqn"], old["training"] = {"lr_goal": 0.001}, {"episodes": 300}
+    msg.config_yaml = yaml.safe_dump(old)
+    path = tmp_path / "old.mcap"
+    with Recorder(path, topics.all_topics(cfg.env.bees)) as rec:
+        rec.write(topics.SCENARIO.name, msg, T0)
+    got, got_cfg, recorded = load_run(str(path))
+    assert got.to_dict() == scenario.to_dict() and got_cfg.to_dict() == cfg.to_dict()
+    assert recorded is None   # cut before its summary
 
 
 # ---------------------------------------------------------------- truncation

@@ -14,12 +14,9 @@ from __future__ import annotations
 import json
 from typing import Any
 
-import yaml
-
-from ..config import Config, ConfigError, from_record
+from ..config import Config
 from ..core import Scenario
-from .convert import scenario_from_msg
-from .recording import Recording, RecordingError, read_recording
+from .recording import RecordingError, read_recording
 
 __all__ = ["RecordedRunError", "load_run"]
 
@@ -33,7 +30,7 @@ def load_run(path: str) -> tuple[Scenario, Config, dict[str, Any] | None]:
     is {"policy", "complete", "steps", "pollen", "failures_lost"}."""
     try:
         rec = read_recording(path)
-        scenario, cfg = _scenario(rec)
+        scenario, cfg = rec.scenario()   # an older config reads as a record (from_record)
         summary = rec.summary()
     except RecordingError as exc:
         raise RecordedRunError(str(exc)) from None
@@ -46,34 +43,3 @@ def load_run(path: str) -> tuple[Scenario, Config, dict[str, Any] | None]:
     return scenario, cfg, {"policy": summary.policy, "complete": bool(summary.complete),
                            "steps": int(summary.steps), "pollen": float(score["pollen"]),
                            "failures_lost": int(score.get("failures_lost", 0))}
-
-
-def _scenario(rec: Recording) -> tuple[Scenario, Config]:
-    """The recording's (scenario, config). A recording made by an older version may lack keys
-    added since, or hold the learners' sections the world config has shed; it is read as
-    `bee_sim.config.from_record` reads such a record (the scenario record fixes the world, so
-    neither can change it). Any other problem is the recording's error."""
-    try:
-        return rec.scenario()
-    except RecordingError:
-        msg = rec.scenario_msg()
-        if msg is None:
-            raise
-        try:
-            recorded = yaml.safe_load(msg.config_yaml) or {}
-        except yaml.YAMLError:
-            raise RecordingError(f"{rec.path}: the scenario's config is not YAML") from None
-        if not isinstance(recorded, dict):
-            raise
-        try:
-            cfg = from_record(recorded, f"{rec.path}: scenario config")
-        except ConfigError as exc:
-            raise RecordingError(f"{rec.path}: bad scenario message: "
-                                 f"{str(exc).splitlines()[0]}") from None
-        msg.config_yaml = yaml.safe_dump(cfg.to_dict())
-        try:
-            scenario, _ = scenario_from_msg(msg)
-        except (ValueError, KeyError, TypeError) as exc:  # still bad: the recording's fault
-            raise RecordingError(f"{rec.path}: bad scenario message: "
-                                 f"{str(exc).splitlines()[0]}") from None
-        return scenario, cfg

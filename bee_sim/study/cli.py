@@ -1,9 +1,7 @@
-"""`bee-sim evaluate` and `bee-sim milp`, registered into bee_sim.cli by
-`register(subparsers, load_run=None)`.
+"""`bee-sim evaluate`, registered into bee_sim.cli by `register(subparsers, load_run=None)`.
 
     bee-sim evaluate --config config/experiment.yaml [--set horizons=[100,200]] [--out DIR]
                      [--workers N] [--fresh] [--quiet] [--publish [DIR]]
-    bee-sim milp [RUN.mcap] [--seed 7 --horizon 1000] [--variants paper,oracle,static]
 
 `evaluate` writes its results and its cell cache into the run folder (the experiment's
 `out`, e.g. runs/study/paper, or --out); only `--publish` copies the results (not the cache)
@@ -25,7 +23,6 @@ from typing import Any, TextIO
 
 from ..config import resolve_path
 from ..milp import VARIANTS, SolveOptions, solve_variants
-from ..milp import command as milp_command
 from ..milp.command import LoadRun, percent_of, read_run
 from .report import publish, write_results
 from .runner import run_study
@@ -35,9 +32,7 @@ RESULTS = Path("results")      # where --publish copies a study's results: resul
 
 
 def register(subparsers: Any, load_run: LoadRun | None = None) -> None:
-    """Add `milp` and `evaluate`; `load_run(path)` reads a recording (bee_sim.ros)."""
-    milp_command.register(subparsers, load_run)
-
+    """Add `evaluate`; `load_run(path)` reads the recordings it compares (bee_sim.ros)."""
     ev = subparsers.add_parser("evaluate", help="run the evaluation study (Tables 6-8, "
                                "Figure 3) from an experiment file")
     ev.add_argument("--config", default="experiment",
