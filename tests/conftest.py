@@ -62,8 +62,12 @@ TIERS: dict[str, tuple[str, ...]] = {
 }
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    asked_slow = "slow" in (config.getoption("-m") or "")
+    skip_slow = pytest.mark.skip(reason="a slow check: run it with -m slow")
     for item in items:
+        if "slow" in item.keywords and not asked_slow:
+            item.add_marker(skip_slow)
         file = item.path.name
         test = f"{file}::{item.originalname}"
         for mark in TIERS.get(file, ()) + TIERS.get(test, ()):

@@ -30,16 +30,20 @@ def test_pettingzoo_parallel_seed_test_passes():
     parallel_seed_test(lambda: bee_sim.parallel_env(config="tiny"), num_cycles=200)
 
 
-def test_observations_lie_in_their_spaces_through_an_episode(tiny_cfg):
-    env = bee_sim.parallel_env(config=tiny_cfg)
-    obs, _ = env.reset(seed=5)
+@pytest.mark.parametrize("energy_max, masked", [(2000, True), (30, True), (30, False)])
+def test_observations_lie_in_their_spaces_through_an_episode(tiny_cfg, energy_max, masked):
+    """Tight energy and actions the mask forbids included: energy never leaves [0, E_max]."""
+    env = bee_sim.parallel_env(config=tiny_cfg.replace(**{"bee.energy_max": energy_max}))
     rng = np.random.default_rng(0)
-    while env.agents:
-        for agent, o in obs.items():
-            assert env.observation_space(agent).contains(o), agent
-        actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
-        claims = {a: rng.random(env.cfg.env.max_orphans) for a in env.agents}
-        obs, *_ = env.step(actions, claims)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        while env.agents:
+            for agent, o in obs.items():
+                assert env.observation_space(agent).contains(o), (agent, o["bee"])
+            actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]) if masked
+                                         else env.action_space(a).n)) for a in env.agents}
+            claims = {a: rng.random(env.cfg.env.max_orphans) for a in env.agents}
+            obs, *_ = env.step(actions, claims)
 
 
 def test_failed_bees_terminate_and_never_come_back(tiny_cfg):

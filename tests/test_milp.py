@@ -18,7 +18,7 @@ from conftest import hand_scenario
 from bee_sim.cli import main as bee_sim_main
 from bee_sim.config import load_config
 from bee_sim.core import HARVEST, World, generate
-from bee_sim.core.actions import GROOM_RECHARGE
+from bee_sim.core.actions import GROOM_OFFLOAD, GROOM_RECHARGE
 from bee_sim.episode import run_episode
 from bee_sim.milp import (
     MilpError,
@@ -181,15 +181,17 @@ def test_energy_forces_recharges_the_plan_survives(tiny):
 
 
 def test_plans_replay_exactly_when_energy_and_capacity_bind(tight):
+    recharges = offloads = 0
     for seed in range(4):
         scenario = generate(tight, seed)
         for variant, failures in (("paper", False), ("oracle", True)):
             sol = solve(tight, scenario, variant)
             ran = execute(tight, scenario, sol.plan, failures=failures)
             assert ran.score.pollen == sol.pollen, (seed, variant)
-            assert ran.score.failures_energy == 0
-    # without the energy constraints the same plans would starve: greedy does
-    assert run_episode(tight, make_policy("greedy", tight), seed=0).score.failures_energy > 0
+            assert ran.score.invalid_actions == 0, (seed, variant)
+            recharges += int((sol.plan.kind == GROOM_RECHARGE).sum())
+            offloads += int((sol.plan.kind == GROOM_OFFLOAD).sum())
+    assert recharges > 0 and offloads > 0, "energy and capacity must both bind here"
 
 
 def test_adoptions_respect_the_task_slots(tiny):

@@ -67,20 +67,22 @@ def test_harvest_in_window_gives_full_pollen_and_costs_ten(tiny_cfg):
     assert world.score().pollen == 12.0 and world.score().flowers == 1
 
 
-def test_hard_flower_outside_window_gives_nothing_and_stays(tiny_cfg):
+def test_hard_flower_outside_window_gives_nothing_so_it_cannot_be_harvested(tiny_cfg):
     world = one_bee_world(tiny_cfg, dict(hard=True, t_min=5, t_max=9))
+    assert world.obs.action_mask[0, 0, HARVEST] == 0   # in reach, but nothing to harvest
     res = step1(world, HARVEST + 0)
     assert not world.harvested[0, 0]
     assert world.load[0, 0] == 0.0
-    assert world.energy[0, 0] == E_MAX - 10
-    assert res.reward[0, 0] == 0.0
-    assert world.score().late_harvests == 1 and world.score().invalid_actions == 0
+    assert world.energy[0, 0] == E_MAX - 1             # done as DO_NOTHING
+    assert res.reward[0, 0] == 0.0 and res.invalid[0, 0]
+    assert world.score().late_harvests == 1 and world.score().invalid_actions == 1
 
 
 def test_soft_flower_before_its_window_has_not_bloomed(tiny_cfg):
     world = one_bee_world(tiny_cfg, dict(hard=False, t_min=5, t_max=9))
+    assert world.obs.action_mask[0, 0, HARVEST] == 0
     res = step1(world, HARVEST + 0)
-    assert not world.harvested[0, 0]
+    assert not world.harvested[0, 0] and res.invalid[0, 0]
     assert world.load[0, 0] == 0.0 and res.reward[0, 0] == 0.0
     assert world.score().late_harvests == 1
 
@@ -174,20 +176,46 @@ def test_low_energy_without_recharge_is_a_missed_recharge(tiny_cfg):
     assert res.reward[0, 0] == pytest.approx(-10)
 
 
-def test_a_bee_whose_energy_falls_to_e_min_fails(tiny_cfg):
-    world = one_bee_world(tiny_cfg, dict(col=3))
-    world.energy[0, 0] = 5
-    res = step1(world, GROOM_OFFLOAD)  # costs 5: energy 0 = E_min
-    assert res.failed[0, 0] and not world.alive[0, 0]
-    assert world.score().failures_energy == 1
-    assert world.obs.bee[0, 0, 3] == 1.0  # terminated flag
+def test_a_bee_keeps_the_energy_to_recharge(tiny_cfg):
+    """Recharge costs 5, so an action may spend only down to E_min + 5 = 5."""
+    world = one_bee_world(tiny_cfg)            # the flower is in reach and in its window
+    world.energy[0, 0], world.load[0, 0] = 14, 10.0
+    world.obs = world._observe()               # the mask of the state set by hand
+    assert world.obs.action_mask[0, 0].tolist()[:HARVEST + 1] == [1, 1, 1, 0]  # 14 - 10 < 5
+    res = step1(world, HARVEST + 0)
+    assert res.invalid[0, 0] and not world.harvested[0, 0] and world.energy[0, 0] == 13
+    assert step1(world, GROOM_OFFLOAD).reward is not None and world.energy[0, 0] == 8
+    for _ in range(3):
+        step1(world, DO_NOTHING)
+    assert world.energy[0, 0] == 5 and world.alive[0, 0]
+    assert world.obs.action_mask[0, 0].tolist()[:HARVEST] == [0, 0, 1]  # only a recharge
+    res = step1(world, DO_NOTHING)             # it cannot afford to idle: it recharges
+    assert res.invalid[0, 0] and world.energy[0, 0] == E_MAX and world.alive[0, 0]
 
 
-def test_recharge_that_cannot_be_paid_fails_the_bee(tiny_cfg):
+def test_an_offload_needs_a_load(tiny_cfg):
     world = one_bee_world(tiny_cfg, dict(col=3))
-    world.energy[0, 0] = 3
-    step1(world, GROOM_RECHARGE)
-    assert not world.alive[0, 0]
+    assert world.obs.action_mask[0, 0, GROOM_OFFLOAD] == 0
+    assert step1(world, GROOM_OFFLOAD).invalid[0, 0]
+    assert world.energy[0, 0] == E_MAX - 1
+
+
+def test_no_bee_runs_out_of_energy_whatever_it_does(tiny_cfg):
+    cfg = tiny_cfg.replace(**{"bee.energy_max": 40})
+    from bee_sim.core import generate
+    rng = np.random.default_rng(3)
+    world = World(cfg, [generate(cfg, s) for s in range(4)])
+    floor = cfg.bee.energy_min + cfg.bee.cost.recharge
+    forced = 0
+    while world.t < world.horizon:
+        act = rng.integers(-1, world.n_actions + 1, size=(world.B, world.N))
+        act = np.where(act == GROOM_RECHARGE, HARVEST, act)  # never recharge by choice
+        before = world.energy.copy()
+        world.step(act)
+        forced += int(((world.energy == cfg.bee.energy_max) & (before < floor + 1)).sum())
+        assert ((world.energy >= floor) & (world.energy <= cfg.bee.energy_max)).all()
+    assert forced > 0, "no bee came down to its reserve: the test checks nothing"
+    assert sum(world.score(k).failures_energy for k in range(world.B)) == 0
 
 
 # ---------------------------------------------------------------- invalid actions

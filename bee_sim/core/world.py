@@ -7,10 +7,12 @@ world node, the MILP check and the renderer all see one set of rules. docs/rules
 each rule and where the paper left it open.
 
 Order of one step t (the bees act at their step-t positions, then move):
-  1. each active bee's action is checked; an action the rules do not allow counts as invalid
-     and is done as DO_NOTHING;
+  1. each active bee's action is checked; an action the rules do not allow now (a harvest
+     that gives no pollen, an offload with nothing to offload, an action that would leave
+     the bee too little energy to recharge) counts as invalid and is done as DO_NOTHING, or
+     as a recharge where the bee cannot afford to idle;
   2. every action pays its energy; harvests, offloads and recharges take effect; rewards;
-  3. a bee whose energy fell to E_min fails (cause "energy");
+  3. (no bee can run out of energy: a bee always keeps the energy for a recharge);
   4. orphan claims are resolved: the highest score wins, ties to the lower bee id;
   5. active bees advance one column (wrapping); t <- t + 1;
   6. bees whose pre-sampled failure step is the new t fail (cause "stochastic");
@@ -36,6 +38,7 @@ from .score import Score
 _HARVESTED, _T_MAX = FlowerFeature.HARVESTED, FlowerFeature.T_MAX
 _URGENCY, _IN_REACH = FlowerFeature.URGENCY, FlowerFeature.IN_REACH
 
+# CAUSE_ENERGY no longer happens (a bee keeps the energy to recharge); older recordings hold it
 CAUSE_NONE, CAUSE_STOCHASTIC, CAUSE_ENERGY, CAUSE_LOST = 0, 1, 2, 3
 CAUSES = ("none", "stochastic", "energy", "lost")
 
@@ -115,6 +118,9 @@ class World:
         self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, self.horizon], float)
         self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
                                b.cost.harvest], dtype=np.int64)
+        # energy a bee may spend on an action other than a recharge: it keeps the energy to
+        # recharge, so it never runs out (docs/rules.md, energy)
+        self._spend_above = b.energy_min + b.cost.recharge
         # Static flower features, per flower; gathered into slots at reset and on adoption.
         g1 = max(self.grid - 1, 1)
         self._flower_static = np.zeros((self.B, self.M, len(FLOWER_FEATURES)), np.float32)
@@ -209,6 +215,37 @@ class World:
         self.stats["orphans"] += lost.sum(axis=1)
         self._any_orphans = self._any_orphans or bool(lost.any())
 
+    # every array with a leading batch axis: the scenarios' data, then the state of a step
+    _BATCHED = ("flower_row", "flower_col", "pollen", "priority", "t_min", "t_max", "hard",
+                "bee_row", "fail_step", "_bee_col0", "_owner0", "_priority_level",
+                "_flower_static", "bee_col", "energy", "load", "alive", "cause", "failed_at",
+                "harvested", "harvested_at", "owner", "adopted", "task_ids", "n_tasks",
+                "_slot_filled", "_slot_static", "_slot_t_min", "_slot_t_max", "_slot_hard",
+                "_slot_harvested", "_slot_pollen", "_slot_reach_at", "_slot_reach",
+                "_slot_gives", "_harvestable_now", "priority_harvested")
+
+    def take(self, rows: Sequence[int] | np.ndarray) -> World:
+        """A world of the given batch rows, each in its current state (rows may repeat).
+
+        A search branches from a state by stepping copies of it with different actions; a
+        batched env resets some rows and keeps the others. Between steps only.
+        """
+        if self._pending:
+            raise RuntimeError("take() between begin_step and end_step")
+        rows = np.asarray(rows, dtype=np.int64)
+        out = object.__new__(World)
+        out.__dict__.update(self.__dict__)
+        for name in self._BATCHED:
+            setattr(out, name, getattr(self, name)[rows].copy())
+        out.scenarios = [self.scenarios[r] for r in rows]
+        out.B = len(rows)
+        out._b = np.arange(out.B)[:, None]
+        out.stats = {k: v[rows].copy() for k, v in self.stats.items()}
+        out.obs = Observation(**{f: getattr(self.obs, f)[rows].copy()
+                                 for f in Observation.__dataclass_fields__})
+        out._any_orphans = bool(out.orphan_flags().any())
+        return out
+
     def orphan_flags(self) -> np.ndarray:
         """(B, M) True for orphans: unharvested flowers whose owner has failed."""
         return ~self.harvested & ~self.alive[self._b, self.owner]
@@ -220,7 +257,7 @@ class World:
         return self.end_step(self.begin_step(actions), claims=claims)
 
     def begin_step(self, actions: np.ndarray) -> PendingStep:
-        """Phases 1-3 of a step: actions, energy, rewards, energy failures.
+        """Phases 1-3 of a step: actions, energy, rewards.
 
         A distributed world stops here to have the orphan claims settled elsewhere (by the
         retask node, with `resolve_claims`) and then calls `end_step` with the winners.
@@ -244,9 +281,17 @@ class World:
         bn = self._bn
         target = self.task_ids[b, bn, slot]
         target_safe = np.maximum(target, 0)
-        ok_harvest = is_harvest & self._slot_reach[b, bn, slot] & ~self._slot_harvested[b, bn, slot]
-        invalid = alive & (~in_range | (is_harvest & ~ok_harvest))
-        kind = np.where(invalid | ~alive, DO_NOTHING, kind)
+        # the action mask's rules, on the state as it is now
+        open_ = self._slot_reach[b, bn, slot] & ~self._slot_harvested[b, bn, slot]
+        gives = self._slot_gives[b, bn, slot]
+        spare = energy0 - self._spend_above
+        pays = (kind == GROOM_RECHARGE) | (spare >= self._cost[np.clip(kind, 0, HARVEST)])
+        allowed = (in_range & pays & (~is_harvest | (open_ & gives))
+                   & ((kind != GROOM_OFFLOAD) | (load0 > 0)))
+        invalid = alive & ~allowed
+        late = invalid & is_harvest & open_ & ~gives  # in reach, but it gives nothing now
+        idle = np.where(spare >= self._cost[DO_NOTHING], DO_NOTHING, GROOM_RECHARGE)
+        kind = np.where(invalid, idle, np.where(alive, kind, DO_NOTHING))
         harvesting = kind == HARVEST
 
         # 2. effects and rewards ----------------------------------------------
@@ -254,14 +299,14 @@ class World:
         in_window = (t_min <= t) & (t <= t_max)
         hard = self._slot_hard[b, bn, slot]
         yield_frac = harvest.share(t, t_min, t_max, hard, cfg.flowers)
-        success = harvesting & (yield_frac > 0)
+        success = harvesting  # the mask allowed only harvests that give pollen
         gained = np.where(success, self._slot_pollen[b, bn, slot] * yield_frac, 0.0)
         stored = np.minimum(gained, cfg.bee.capacity - load0)
         lost = gained - stored
 
         energy = np.where(alive, energy0 - self._cost[kind], energy0)
         recharge, offload = kind == GROOM_RECHARGE, kind == GROOM_OFFLOAD
-        energy = np.where(recharge & (energy > cfg.bee.energy_min), cfg.bee.energy_max, energy)
+        energy = np.where(recharge, cfg.bee.energy_max, energy)
         load = np.where(offload, 0.0, load0 + stored)
 
         e_max, cap = cfg.bee.energy_max, cfg.bee.capacity
@@ -295,13 +340,12 @@ class World:
         self.stats["pollen"] += stored.sum(axis=1)
         self.stats["pollen_lost"] += lost.sum(axis=1)
         self.stats["invalid"] += invalid.sum(axis=1)
-        self.stats["late_harvests"] += (harvesting & ~success).sum(axis=1)
+        self.stats["late_harvests"] += late.sum(axis=1)
         self.stats["reward"] += reward.sum(axis=1)
         self.energy, self.load = energy, load
 
-        # 3. energy failures --------------------------------------------------
+        # 3. energy failures: none; the mask keeps every bee the energy to recharge
         acted = alive.copy()
-        self._fail(alive & (energy <= cfg.bee.energy_min), CAUSE_ENERGY)
 
         self._pending = True
         return PendingStep(reward=reward, acted=acted, invalid=invalid)
@@ -418,8 +462,17 @@ class World:
                                         urgency(self._slot_static[..., _T_MAX], t / T), 0.0)
         tasks[..., _IN_REACH] = reach
         open_ = reach & ~harvested
-        action_mask = np.concatenate(
-            [np.ones((B, N, HARVEST), np.int8), open_.view(np.int8)], axis=2)
+        # "can pay" and "gives pollen": an action is allowed only if it changes the world as
+        # its name says and the bee has the energy for it (docs/rules.md, energy)
+        self._slot_gives = (self._slot_pollen * harvest.share(
+            t, self._slot_t_min, self._slot_t_max, self._slot_hard, self.cfg.flowers)) > 0
+        spare = (self.energy - self._spend_above)[..., None]                # (B, N, 1)
+        pays = spare >= self._cost[None, None, :]                             # (B, N, 4)
+        action_mask = np.empty((B, N, self.n_actions), np.int8)
+        action_mask[..., DO_NOTHING] = pays[..., DO_NOTHING]
+        action_mask[..., GROOM_OFFLOAD] = pays[..., GROOM_OFFLOAD] & (self.load > 0)
+        action_mask[..., GROOM_RECHARGE] = 1
+        action_mask[..., HARVEST:] = open_ & self._slot_gives & pays[..., HARVEST:]
         dead = ~self.alive
         if dead.any():
             action_mask[dead] = 0

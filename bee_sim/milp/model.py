@@ -9,8 +9,9 @@ Variables, for the harvest options of `candidates`:
   and D[i, t] >= 0, the energy spent since the last recharge.
 
 Constraints: one harvest per flower; one action per bee per step; capacity (pollen beyond
-C_max is lost, an offload empties the load); energy (a bee must keep energy > E_min after
-paying each action; a recharge restores E_max); at most `env.max_tasks` task-set slots per bee
+C_max is lost, an offload empties the load); energy, the world's rule (docs/rules.md): an
+action other than a recharge must leave the energy for a recharge, E - c >= E_min + c_recharge,
+and a recharge restores E_max, so no bee runs out; at most `env.max_tasks` task-set slots per bee
 (oracle adoptions). Where energy cannot bind, offloading at every step without a harvest is
 optimal and costs nothing, so the load resets there and no offload variable is needed.
 
@@ -51,17 +52,24 @@ class Model:
     n_constraints: int
 
 
-def energy_free(cfg: Config, cand: Candidates) -> np.ndarray:
-    """(N,) True where bee i can never run out of energy under a plan of this MILP.
+def energy_budget(cfg: Config) -> int:
+    """Energy a bee may spend between two recharges: down to E_min + c_recharge, the energy it
+    keeps to recharge (docs/rules.md)."""
+    b = cfg.bee
+    return b.energy_max - b.energy_min - b.cost.recharge
 
-    Such a plan harvests each flower at most once and offloads at most once after each run of
-    harvests (offloads with an empty load change nothing), so bee i spends at most
-    A_i*c_idle + H_i*(c_harvest - c_idle) + H_i*(c_offload - c_idle) over its A_i active
-    steps, H_i being the flowers it has options on. If that stays below E_max - E_min the
-    energy constraints are redundant and are left out.
+
+def energy_free(cfg: Config, cand: Candidates) -> np.ndarray:
+    """(N,) True where energy never binds bee i, whatever it does.
+
+    The world allows only a harvest that gives pollen (each flower once) and an offload with
+    a load (so at most one after each harvest), so bee i spends at most A_i*c_idle +
+    H_i*(c_harvest - c_idle) + H_i*(c_offload - c_idle) over its A_i active steps, H_i being
+    the flowers it has options on. If that stays within `energy_budget`, every action stays
+    allowed and the energy constraints are redundant: they are left out.
     """
-    b, c = cfg.bee, cfg.bee.cost
-    budget = b.energy_max - b.energy_min - 1
+    c = cfg.bee.cost
+    budget = energy_budget(cfg)
     distinct = np.zeros(cand.n_bees, dtype=np.int64)
     if len(cand):
         pairs = np.unique(cand.bee * cand.n_flowers + cand.flower)
@@ -84,7 +92,7 @@ def build(cfg: Config, cand: Candidates, own_tasks: np.ndarray,
     x = [var(f"x{e}", cat=pulp.LpBinary) for e in range(E)]
     C = float(cfg.bee.capacity)
     cost = cfg.bee.cost
-    budget = cfg.bee.energy_max - cfg.bee.energy_min - 1
+    budget = energy_budget(cfg)
     free = energy_free(cfg, cand)
     n_cons = 0
 
@@ -153,7 +161,8 @@ def build(cfg: Config, cand: Candidates, own_tasks: np.ndarray,
                 step_cost = (cost.do_nothing + (cost.harvest - cost.do_nothing) * h
                              + (cost.offload - cost.do_nothing) * o
                              + (cost.recharge - cost.do_nothing) * r)
-                add(spent + step_cost <= budget)
+                # the reserve kept for a recharge is spent only by the recharge
+                add(spent + step_cost <= budget + cost.recharge * r)
                 if (i, t) in at:
                     s = var(f"s{i}_{t}", lowBound=0, upBound=best[t])
                     objective.append((s, 1.0))
@@ -167,7 +176,7 @@ def build(cfg: Config, cand: Candidates, own_tasks: np.ndarray,
                     add(nl >= load + stored - C * o)
                     load = nl
                     nd = var(f"D{i}_{t + 1}", lowBound=0, upBound=budget)
-                    add(nd >= spent + step_cost - budget * r)
+                    add(nd >= spent + step_cost - (budget + cost.recharge) * r)
                     spent = nd
 
     # task-set slots: adoptions need a free slot (env.max_tasks)
