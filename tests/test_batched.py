@@ -42,3 +42,30 @@ def test_batched_equals_single_on_random_action_streams(preset, seeds):
             assert trunc.get(live[0], done) == done if live else True
     for b, env in enumerate(singles):
         assert env.score() == vec.scores()[b]
+
+
+def test_a_taken_world_steps_exactly_like_the_rows_it_was_taken_from(tiny_cfg):
+    """World.take copies states (a search branches on it): the copies and the originals step
+    to the same observations, scores and rewards, and stepping a copy leaves its source."""
+    from bee_sim.core import World
+    world = World(tiny_cfg, [generate(tiny_cfg, s) for s in (0, 1, 2)])
+    rng = np.random.default_rng(5)
+    B, N, O = world.B, world.N, world.O
+    for _ in range(12):   # into the episode: failures, orphans, adoptions
+        world.step(rng.integers(0, world.n_actions, (B, N)), rng.random((B, N, O)))
+    rows = [2, 0, 0]
+    other = world.take([1])
+    energy, load, t = world.energy.copy(), world.load.copy(), world.t
+    other.step(rng.integers(0, world.n_actions, (1, N)))   # a copy steps on its own
+    assert world.t == t and (world.energy == energy).all() and (world.load == load).all()
+    copy = world.take(rows)
+    while world.t < world.horizon:
+        act = rng.integers(0, world.n_actions, (B, N))
+        claims = rng.random((B, N, O))
+        ref = world.step(act, claims)
+        got = copy.step(act[rows], claims[rows])
+        np.testing.assert_array_equal(got.reward, ref.reward[rows])
+        for field in ("bee", "tasks", "orphans", "action_mask", "task_ids", "orphan_ids"):
+            np.testing.assert_array_equal(getattr(copy.obs, field),
+                                          getattr(world.obs, field)[rows], err_msg=field)
+    assert [copy.score(k) for k in range(3)] == [world.score(r) for r in rows]
