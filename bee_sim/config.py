@@ -65,9 +65,17 @@ class FlowerConfig:
     priority_weights: tuple[float, ...] = _spec(0.0, None)
     window_start: tuple[float, float] = _spec(0.0, 1.0)
     window_length: tuple[float, float] = _spec(0.0, 1.0)
+    window_steps: tuple[int, int] = _spec(0, 10**6)   # [0, 0]: off (window_length applies)
     hard_fraction: float = _spec(0.0, 1.0)
     soft_early_yield: float = _spec(0.0, 1.0)
     soft_late_yield: float = _spec(0.0, 1.0)
+
+    def check(self, source: str) -> None:
+        lo, hi = self.window_steps
+        if hi > 0 and lo < 1:
+            raise ConfigError(f"{source}: flowers.window_steps: a window holds at least one "
+                              f"step, so expected [0, 0] (off) or a low of 1 or more, "
+                              f"got {[lo, hi]}")
 
 
 @schema
@@ -91,6 +99,7 @@ class FailureConfig:
     fraction: float = _spec(0.0, 1.0)
     onset: tuple[float, float] = _spec(0.0, 1.0)
     p_fail: float = _spec(0.0, 1.0, lo_open=True)
+    together: bool = _spec()   # true: the failing bees of a scenario share one failure step
 
 
 @schema
@@ -168,6 +177,10 @@ class Config:
         if b.energy_min >= b.energy_max:
             raise ConfigError(f"{source}: bee.energy_min: expected less than bee.energy_max="
                               f"{b.energy_max}, got {b.energy_min}")
+        if b.energy_max - b.energy_min < b.cost.recharge:
+            raise ConfigError(f"{source}: bee.cost.recharge: a bee keeps the energy for a "
+                              f"recharge, so at most bee.energy_max - bee.energy_min="
+                              f"{b.energy_max - b.energy_min}, got {b.cost.recharge}")
 
 
 # ---------------------------------------------------------------------------- records

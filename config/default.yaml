@@ -18,13 +18,14 @@ flowers:
   priority_weights: [1, 1, 1]    # relative draw weights of the priorities
   window_start: [0.0, 0.9] # t_min / T ~ uniform in this range
   window_length: [0.02, 0.1] # (t_max - t_min) / T ~ uniform; narrow, so a window holds few passes (docs/rules.md)
+  window_steps: [0, 0]     # [lo, hi]: a window holds lo..hi steps (uniform integers), whatever T; replaces window_length; [0, 0]: off (docs/presets.md)
   hard_fraction: 0.3       # share of flowers with a hard deadline (w_j = 1)
   soft_early_yield: 0.0    # share of pollen (and of the harvest reward) a soft flower gives before its window: it has not bloomed (docs/rules.md)
   soft_late_yield: 0.5     # share a soft flower gives after its window (a soft deadline)
 
 bee:
   energy_max: 2000         # E_max (Table 5)
-  energy_min: 0            # E_min: a bee whose energy falls to this fails
+  energy_min: 0            # E_min: a bee keeps E_min + cost.recharge, the energy to recharge (docs/rules.md)
   capacity: 100            # C_max, pollen a bee can carry (Table 5)
   cost:                    # energy per action (Table 2)
     do_nothing: 1
@@ -36,6 +37,7 @@ failures:
   fraction: 0.3            # share of bees given a failure at scenario creation (Table 5)
   onset: [0.1, 0.6]        # the failure may start in this part of the horizon (fractions of T)
   p_fail: 0.3              # then fails each step with this probability (eq. 6)
+  together: false          # true: the failing bees share one onset and failure step (simultaneous failures, docs/presets.md)
 
 reward:                    # Table 1 and eqs. 7-11
   harvest: 10

@@ -14,9 +14,10 @@ env:
 
 # any subset of: random, greedy, ddqn, pg (or any policy make_policy knows),
 # milp_paper (perfect information, no failures), milp_oracle (knows the failure steps, may
-# adopt orphans), milp_static (the paper plan played with failures, no retasking).
+# adopt orphans), milp_static (the paper plan played with failures, no retasking),
+# milp_paper_literal (sec. 4.9 as written: harvests only, no offload; its objective, docs/milp.md).
 # A learned model whose checkpoint is missing is reported and left out.
-models: [random, greedy, ddqn, pg, milp_paper, milp_oracle, milp_static]
+models: [random, greedy, ddqn, pg, milp_paper, milp_oracle, milp_static, milp_paper_literal]
 checkpoints: {}            # optional: {ddqn: path/to/ddqn.pt}; default checkpoints/<model>.pt
 
 horizons: [100, 200, 300, 400, 500, 600, 700, 800, 900, 1000]   # T sweep (Table 5)

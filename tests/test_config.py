@@ -113,3 +113,45 @@ def test_every_default_value_is_in_the_yaml_not_the_code():
     assert "grid: 12" in path.read_text()
     with pytest.raises(ConfigError, match=r"env\.grid: missing"):
         from_dict(yaml.safe_load(text), "x.yaml")
+
+
+# ---------------------------------------------------------------------------- hard presets
+
+HARD_PRESETS = ("window_steps", "tight_energy", "tight_capacity", "tight_resources",
+                "failures_together")
+
+
+@pytest.mark.parametrize("preset", HARD_PRESETS)
+def test_hard_presets_keep_the_default_size(preset):
+    cfg, default = load_config(preset), load_config()
+    assert cfg.env == default.env
+    assert cfg.flowers.window_steps == (4, 20)  # long horizons stay hard (docs/presets.md)
+
+
+def test_new_options_default_to_off(default_cfg):
+    assert default_cfg.flowers.window_steps == (0, 0)
+    assert default_cfg.failures.together is False
+
+
+def test_new_options_are_settable_from_the_command_line():
+    cfg = load_config(None, ["flowers.window_steps=[2, 10]", "failures.together=true"])
+    assert cfg.flowers.window_steps == (2, 10) and cfg.failures.together is True
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("flowers.window_steps=[0, 5]", "--set: flowers.window_steps: a window holds at least one"),
+    ("flowers.window_steps=[5, 2]", "--set: flowers.window_steps: expected [low, high]"),
+    ("flowers.window_steps=[1.5, 3]", "--set: flowers.window_steps[0]: expected an integer"),
+    ("flowers.window_steps=4", "--set: flowers.window_steps: expected a list"),
+    ("failures.together=1", "--set: failures.together: expected true or false"),
+])
+def test_a_bad_new_option_names_the_key(override, expected):
+    with pytest.raises(ConfigError) as err:
+        load_config(None, [override])
+    assert expected in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_record_from_before_the_new_options_reads_them_off(default_cfg):
+    tree = default_cfg.to_dict()
+    del tree["flowers"]["window_steps"], tree["failures"]["together"]
+    assert from_record(tree, "old.pt").to_dict() == default_cfg.to_dict()

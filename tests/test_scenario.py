@@ -90,3 +90,53 @@ def test_a_broken_record_is_rejected_with_a_reason(default_cfg, field, value, me
     data[field] = value
     with pytest.raises(ValueError, match=message):
         Scenario.from_dict(data)
+
+
+# ---------------------------------------------------------------------------- hard presets
+# (docs/presets.md): windows in steps, simultaneous failures
+
+def test_window_steps_fix_the_window_length_whatever_the_horizon(default_cfg):
+    for T in (200, 1000):
+        cfg = default_cfg.replace(**{"env.horizon": T, "flowers.window_steps": [2, 10]})
+        for seed in range(5):
+            s = generate(cfg, seed)
+            held = s.t_max - s.t_min + 1  # steps in the window, inclusive
+            clipped = s.t_max == T - 1
+            assert np.all((held >= 1) & (held <= 10))
+            assert np.all(held[~clipped] >= 2)
+            assert held.max() == 10 and (held[~clipped] == 2).any()
+            assert np.all(s.t_min <= int(0.9 * T))  # starts are still fractions of T
+
+
+def test_window_steps_off_draws_the_default_scenarios(default_cfg):
+    off = default_cfg.replace(**{"flowers.window_steps": [0, 0]})
+    assert digest(generate(off, 7))[:16] == GOLDEN_DIGEST_SEED_7
+
+
+def test_window_steps_change_the_window_ends_only(default_cfg):
+    """Paired with the default: the same flowers, owners, hard flags and failures."""
+    steps = default_cfg.replace(**{"flowers.window_steps": [4, 20]})
+    for seed in range(5):
+        a, b = generate(default_cfg, seed).to_dict(), generate(steps, seed).to_dict()
+        assert a["t_max"] != b["t_max"]
+        assert {k for k in a if a[k] != b[k]} == {"t_max"}
+
+
+def test_failures_together_share_one_step_and_pick_the_same_bees(default_cfg):
+    together = default_cfg.replace(**{"failures.together": True, "failures.fraction": 0.5})
+    apart = default_cfg.replace(**{"failures.fraction": 0.5})
+    lo = int(0.1 * default_cfg.env.horizon)
+    for seed in range(20):
+        s, a = generate(together, seed), generate(apart, seed)
+        failing = s.fail_step != NO_FAILURE
+        assert failing.sum() == 5
+        assert np.array_equal(failing, a.fail_step != NO_FAILURE)  # the same draw of bees
+        assert len(np.unique(s.fail_step[failing])) == 1
+        assert s.fail_step[failing][0] >= lo
+        # everything drawn before the failures is the default's
+        assert np.array_equal(s.owner, a.owner) and np.array_equal(s.t_max, a.t_max)
+
+
+def test_failures_together_with_no_failing_bee(default_cfg):
+    cfg = default_cfg.replace(**{"failures.together": True, "failures.fraction": 0.0})
+    assert np.all(generate(cfg, 3).fail_step == NO_FAILURE)

@@ -132,10 +132,17 @@ def generate(cfg: Config, seed: int) -> Scenario:
     priority = np.asarray(fl.priorities, dtype=np.float64)[
         rng.choice(len(weights), size=m, p=weights / weights.sum())]
     start = rng.uniform(fl.window_start[0], fl.window_start[1], size=m)
-    length = rng.uniform(fl.window_length[0], fl.window_length[1], size=m)
     t_min = np.minimum(np.floor(start * horizon).astype(np.int64), horizon - 1)
-    t_max = np.minimum(np.floor((start + length) * horizon).astype(np.int64), horizon - 1)
-    t_max = np.maximum(t_max, t_min)
+    if fl.window_steps[1] > 0:
+        # lengths in steps, whatever T: uniform integers lo..hi from the same uniform draws
+        # as the fractions (so every later draw is the default's)
+        lo_k, hi_k = fl.window_steps
+        steps = np.minimum(lo_k + np.floor(rng.random(size=m) * (hi_k - lo_k + 1)), hi_k)
+        t_max = np.minimum(t_min + steps.astype(np.int64) - 1, horizon - 1)
+    else:  # lengths in fractions of T
+        length = rng.uniform(fl.window_length[0], fl.window_length[1], size=m)
+        t_max = np.minimum(np.floor((start + length) * horizon).astype(np.int64), horizon - 1)
+        t_max = np.maximum(t_max, t_min)
     hard = np.zeros(m, dtype=bool)
     hard[rng.choice(m, size=round(fl.hard_fraction * m), replace=False)] = True
 
@@ -145,8 +152,9 @@ def generate(cfg: Config, seed: int) -> Scenario:
     failing = rng.choice(n, size=round(fa.fraction * n), replace=False)
     lo = int(np.floor(fa.onset[0] * horizon))
     hi = max(lo, int(np.floor(fa.onset[1] * horizon)))
-    onset = rng.integers(lo, hi + 1, size=len(failing))
-    fail_step[failing] = onset + rng.geometric(fa.p_fail, size=len(failing)) - 1
+    draws = min(1, len(failing)) if fa.together else len(failing)  # together: one step for all
+    onset = rng.integers(lo, hi + 1, size=draws)
+    fail_step[failing] = onset + rng.geometric(fa.p_fail, size=draws) - 1
 
     scenario = Scenario(seed=int(seed), grid=g, horizon=horizon, flower_row=flower_row,
                         flower_col=flower_col, pollen=pollen, priority=priority, t_min=t_min,

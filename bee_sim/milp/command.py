@@ -2,6 +2,7 @@
 
     bee-sim milp RUN.mcap [--variants paper,oracle,static] [--solver cbc|highs]
     bee-sim milp --seed 7 --horizon 1000 [--config all_hard] [--set KEY=VALUE]
+    bee-sim milp --variants paper_literal [--literal-capacity overshoot] [--literal-tasks own]
 
 Without a recording the scenario is generated from a world config. With one, the scenario
 and the config are the recording's and the recorded run's pollen is printed as a percentage
@@ -25,8 +26,16 @@ from typing import Any
 from ..cliargs import add_config_arguments, config_from_args
 from ..config import Config, ConfigError
 from ..core import Scenario, generate
+from .literal import CAPACITIES, TASK_SETS, LiteralOptions
 from .solve import SOLVERS, SolveOptions
-from .variants import VARIANTS, VariantResult, parse_variants, solve_variants
+from .variants import (
+    DEFAULT_VARIANTS,
+    PAPER_LITERAL,
+    VARIANTS,
+    VariantResult,
+    parse_variants,
+    solve_variants,
+)
 
 # What a recorded run scored: {"policy", "complete", "steps", "pollen", "failures_lost"}.
 Recorded = dict[str, Any]
@@ -45,8 +54,16 @@ def add_arguments(parser: argparse.ArgumentParser, recording_required: bool = Fa
                         help="a bee_sim MCAP recording (its scenario and config are used)")
     if not recording_required:
         add_config_arguments(parser, horizon=True, seed=7)
-    parser.add_argument("--variants", default=",".join(VARIANTS),
-                        help=f"comma-separated subset of {','.join(VARIANTS)} (default all)")
+    parser.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
+                        help=f"comma-separated subset of {','.join(VARIANTS)} (default "
+                             f"{','.join(DEFAULT_VARIANTS)})")
+    default = LiteralOptions()
+    parser.add_argument("--literal-capacity", default=default.capacity,
+                        help=f"paper_literal: the capacity reading, one of "
+                             f"{', '.join(CAPACITIES)} (default {default.capacity})")
+    parser.add_argument("--literal-tasks", default=default.tasks,
+                        help=f"paper_literal: which flowers a bee may harvest, "
+                             f"{' or '.join(TASK_SETS)} (default {default.tasks})")
     parser.add_argument("--solver", default="cbc",
                         help=f"MILP solver: {' or '.join(SOLVERS)} (default cbc)")
     parser.add_argument("--time-limit", type=float, default=60.0, metavar="S",
@@ -109,22 +126,32 @@ def options_of(args: argparse.Namespace) -> SolveOptions:
     return options
 
 
+def literal_of(args: argparse.Namespace) -> LiteralOptions:
+    default = LiteralOptions()
+    literal = LiteralOptions(capacity=getattr(args, "literal_capacity", default.capacity),
+                             tasks=getattr(args, "literal_tasks", default.tasks))
+    literal.check()
+    return literal
+
+
 def run(args: argparse.Namespace, load_run: LoadRun | None = None) -> int:
     """The milp command: solve the variants of the scenario `args` name and print them."""
     variants = parse_variants(args.variants)
     options = options_of(args)
+    literal = literal_of(args)
     scenario, cfg, recorded, origin = scenario_of(args, load_run)
     report(scenario, cfg, recorded, origin, variants, options, as_json=args.json,
-           from_recording=bool(args.recording))
+           from_recording=bool(args.recording), literal=literal)
     return 0
 
 
 def report(scenario: Scenario, cfg: Config, recorded: Recorded | None, origin: str,
            variants: tuple[str, ...], options: SolveOptions, as_json: bool = False,
-           from_recording: bool = False) -> dict[str, VariantResult]:
+           from_recording: bool = False, literal: LiteralOptions | None = None
+           ) -> dict[str, VariantResult]:
     """Solve `variants` of an already loaded scenario and print them (one JSON object, or a
     table and the recorded run as % of each variant); returns the results."""
-    results = solve_variants(cfg, scenario, variants, options)
+    results = solve_variants(cfg, scenario, variants, options, literal)
     percent = percent_of(recorded, results)
     if as_json:
         print(json.dumps({"source": origin, "seed": scenario.seed, "horizon": scenario.horizon,
@@ -136,16 +163,23 @@ def report(scenario: Scenario, cfg: Config, recorded: Recorded | None, origin: s
     print(f"milp: {origin}: seed {scenario.seed}, {scenario.grid}x{scenario.grid} grid, "
           f"{scenario.n_bees} bees, {scenario.n_flowers} flowers, T={scenario.horizon}, "
           f"pollen available {scenario.pollen.sum():.0f}; solver {options.solver}")
-    print(f"  {'variant':<8} {'pollen':>8} {'bound':>8} {'gap':>7} {'solve':>8}  status")
+    w = max(8, *(len(v) for v in results))
+    print(f"  {'variant':<{w}} {'pollen':>8} {'bound':>8} {'gap':>7} {'solve':>8}  status")
     for v, r in results.items():
         s = r.solution
         if v == "static":
-            print(f"  {v:<8} {r.pollen:>8.1f} {'':>8} {'':>7} {'':>8}  paper plan with "
+            print(f"  {v:<{w}} {r.pollen:>8.1f} {'':>8} {'':>7} {'':>8}  paper plan with "
                   f"failures on, no retasking")
             continue
-        check = "plan replayed exactly" if r.matches else \
-            f"plan replayed gives {r.pollen:.1f}, MILP {s.pollen:.1f}"
-        print(f"  {v:<8} {s.pollen:>8.1f} {s.bound:>8.1f} {100 * s.gap:>6.2f}% "
+        if v == PAPER_LITERAL and r.literal is not None:
+            replay = "not replayable" if r.replay is None else \
+                f"world replay {r.replay.pollen:.1f} ({r.note})"
+            check = (f"the MILP's own objective ({r.literal.label}, no energy, no "
+                     f"offload); {replay}")
+        else:
+            check = "plan replayed exactly" if r.matches else \
+                f"plan replayed gives {r.pollen:.1f}, MILP {s.pollen:.1f}"
+        print(f"  {v:<{w}} {s.pollen:>8.1f} {s.bound:>8.1f} {100 * s.gap:>6.2f}% "
               f"{s.solve_s:>7.2f}s  {s.status}; {check}")
     if from_recording and recorded is None:
         print("recorded run: no summary (the recording was cut), nothing to compare")

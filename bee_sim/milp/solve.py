@@ -230,7 +230,9 @@ def _status_and_bound(prob: pulp.LpProblem, binaries: bool, solver: str,
         h = prob.solverModel
         info = h.getInfo()
         optimal = h.getModelStatus() == highspy.HighsModelStatus.kOptimal
-        bound = float(info.mip_dual_bound) if binaries else None
+        # PuLP hands HiGHS the maximisation as a minimisation of -objective: the bound comes
+        # back with that sign (the objective is pollen, never negative)
+        bound = abs(float(info.mip_dual_bound)) if binaries else None
         if bound is not None and not np.isfinite(bound):
             bound = None
         return ("optimal" if optimal else "time limit"), bound

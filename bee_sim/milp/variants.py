@@ -1,12 +1,17 @@
-"""The three MILP baselines of one scenario, each checked by playing its plan in the world.
+"""The MILP baselines of one scenario, each checked by playing its plan in the world.
 
 - `paper`: perfect information, no failures, each bee limited to its own task set (sec. 4.9);
 - `oracle`: knows the failure steps; a bee may take its own tasks and, once bee k has failed,
   any of k's unharvested tasks: the upper bound on what a policy can harvest there;
-- `static`: the paper plan played with the failures on and no retasking.
+- `static`: the paper plan played with the failures on and no retasking;
+- `paper_literal`: the paper's MILP as sec. 4.9 writes it (literal.py): harvest variables
+  and its five constraint families, a capacity reading, no energy and no offload.
 
-Each value is the world's score of the executed plan, so the tables report flowers, HD% and
-priorities for the baselines from the same `Score` as for the policies.
+For paper, oracle and static the value is the world's score of the executed plan, so the
+tables report flowers, HD% and priorities for the baselines from the same `Score` as for the
+policies. The literal model's plan is not one the world's rules give its value for, so its
+`score` is built from the plan on the MILP's own terms (`literal_score`: pollen is the
+literal objective) and the world's score of replaying it is `replay`, apart.
 """
 
 from __future__ import annotations
@@ -18,18 +23,26 @@ from ..core.scenario import Scenario
 from ..core.score import Score
 from .candidates import ORACLE, PAPER
 from .execute import execute
+from .literal import LITERAL, LiteralOptions, literal_score, replay_literal, solve_literal
 from .solve import MilpError, Solution, SolveOptions, solve
 
 STATIC = "static"
-VARIANTS = (PAPER, ORACLE, STATIC)
+PAPER_LITERAL = LITERAL
+VARIANTS = (PAPER, ORACLE, STATIC, PAPER_LITERAL)
+DEFAULT_VARIANTS = (PAPER, ORACLE, STATIC)    # what `bee-sim milp` solves unless told
 
 
 @dataclass(frozen=True, eq=False)
 class VariantResult:
     variant: str
-    score: Score              # the world's score of the executed plan
+    score: Score              # the world's score of the executed plan (literal: see below)
     solution: Solution        # the solve behind it (the paper solve for `static`)
-    matches: bool             # paper/oracle: the world gave exactly the MILP's pollen
+    matches: bool             # paper/oracle/literal: the world gave exactly the MILP's pollen
+    # paper_literal only: `score` is the plan on the MILP's own terms (pollen = the literal
+    # objective), `replay` the world's score of playing its harvests (None: not playable)
+    replay: Score | None = None
+    literal: LiteralOptions | None = None
+    note: str = ""
 
     @property
     def pollen(self) -> float:
@@ -37,9 +50,15 @@ class VariantResult:
 
     def to_dict(self) -> dict:
         s = self.solution
-        return {"variant": self.variant, "pollen": self.pollen, "matches": self.matches,
-                "status": s.status, "objective": s.objective, "bound": s.bound, "gap": s.gap,
-                "solve_s": s.solve_s, "build_s": s.build_s}
+        out = {"variant": self.variant, "pollen": self.pollen, "matches": self.matches,
+               "status": s.status, "objective": s.objective, "bound": s.bound, "gap": s.gap,
+               "solve_s": s.solve_s, "build_s": s.build_s}
+        if self.literal is not None:
+            out |= {"capacity": self.literal.capacity, "tasks": self.literal.tasks,
+                    "pollen_is": "the literal MILP objective, not a world score",
+                    "replay_pollen": None if self.replay is None else self.replay.pollen,
+                    "replay": self.note}
+        return out
 
 
 def parse_variants(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -53,10 +72,12 @@ def parse_variants(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def solve_variants(cfg: Config, scenario: Scenario, variants: tuple[str, ...] = VARIANTS,
-                   options: SolveOptions | None = None) -> dict[str, VariantResult]:
+def solve_variants(cfg: Config, scenario: Scenario, variants: tuple[str, ...] = DEFAULT_VARIANTS,
+                   options: SolveOptions | None = None,
+                   literal: LiteralOptions | None = None) -> dict[str, VariantResult]:
     """Solve and execute the requested variants (the paper solve is shared with `static`);
-    `options` default to `SolveOptions()`."""
+    `options` default to `SolveOptions()`, `literal` (the paper_literal reading) to
+    `LiteralOptions()`."""
     options = SolveOptions() if options is None else options
     out: dict[str, VariantResult] = {}
     paper = None
@@ -74,6 +95,13 @@ def solve_variants(cfg: Config, scenario: Scenario, variants: tuple[str, ...] = 
     if STATIC in variants:
         ex = execute(cfg, scenario, paper.plan, failures=True, retask=False)
         out[STATIC] = VariantResult(STATIC, ex.score, paper, True)
+    if PAPER_LITERAL in variants:
+        lit = solve_literal(cfg, scenario, literal, options)
+        replay, note = replay_literal(cfg, scenario, lit)
+        out[PAPER_LITERAL] = VariantResult(
+            PAPER_LITERAL, literal_score(cfg, scenario, lit), lit.solution,
+            replay is not None and _same(replay.pollen, lit.objective), replay=replay,
+            literal=lit.options, note=note)
     return {v: out[v] for v in variants}
 
 
@@ -82,10 +110,13 @@ def _same(a: float, b: float) -> bool:
 
 
 __all__ = [
+    "DEFAULT_VARIANTS",
     "ORACLE",
     "PAPER",
+    "PAPER_LITERAL",
     "STATIC",
     "VARIANTS",
+    "LiteralOptions",
     "MilpError",
     "SolveOptions",
     "VariantResult",

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..config import resolve_path
-from ..milp import VARIANTS, SolveOptions, solve_variants
+from ..milp import DEFAULT_VARIANTS, SolveOptions, solve_variants
 from ..milp.command import LoadRun, percent_of, read_run
 from .report import publish, write_results
 from .runner import run_study
@@ -98,7 +98,7 @@ def compare_recordings(exp: Experiment, load_run: LoadRun | None,
         if recorded is None:
             out.append({"path": path, "error": "no summary: the run was cut"})
             continue
-        results = solve_variants(cfg, scenario, exp.milp_variants or VARIANTS, opts)
+        results = solve_variants(cfg, scenario, exp.milp_variants or DEFAULT_VARIANTS, opts)
         out.append({"path": path, "policy": recorded["policy"], "horizon": scenario.horizon,
                     "pollen": recorded["pollen"], "percent": percent_of(recorded, results)})
         if log:

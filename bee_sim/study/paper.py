@@ -7,7 +7,7 @@ not ours; ours always come from the study's records.
 from __future__ import annotations
 
 from .stats import METRICS, Cells
-from .tables import Table, name
+from .tables import LITERAL, Table, literal_note, name
 
 # T: (DDQN pollen mean, std), (PG mean, std), MILP pollen — Table 6
 TABLE6 = {
@@ -38,35 +38,54 @@ TABLE7 = {
 
 
 def beside_the_paper(cells: Cells, models: list[str]) -> Table:
-    """One row per horizon: the paper's DDQN, PG and MILP pollen and % of MILP, then ours."""
+    """One row per horizon: the paper's DDQN, PG and MILP pollen (with our literal reading of
+    that MILP beside its column, when the study has it) and % of MILP, then ours."""
     pollen = METRICS["pollen"]
     ours = [m for m in models if any(cells.has(m, t) for t in cells.horizons)]
-    header = ["T", "paper DDQN", "paper PG", "paper MILP", "paper DDQN % of MILP",
-              "paper PG % of MILP"] + [f"ours {name(m)}" for m in ours]
+    literal = LITERAL in ours
+    rest = [m for m in ours if m != LITERAL]
+    header = (["T", "paper DDQN", "paper PG", "paper MILP"]
+              + ([f"ours {name(LITERAL)}"] if literal else [])
+              + ["paper DDQN % of MILP", "paper PG % of MILP"] + [f"ours {name(m)}" for m in rest])
     if "milp_paper" in ours:
         header += [f"ours {name(m)} % of MILP" for m in ours if m != "milp_paper"]
+    # the paper's "% of MILP" read literally: our policies against the literal MILP
+    against_literal = [m for m in rest if not m.startswith("milp_")] if literal else []
+    header += [f"ours {name(m)} % of {name(LITERAL)}" for m in against_literal]
     rows, csv_rows = [], []
     for T in cells.horizons:
         ref = TABLE6.get(T)
+        stats = {m: cells.mean_std(m, T, pollen) for m in ours}
         row = [str(T)]
         if ref:
             (d, ds), (p, ps), milp = ref
-            pct = TABLE7[T][1]
-            row += [f"{d:.1f} ± {ds:.1f}", f"{p:.1f} ± {ps:.1f}", f"{milp:.1f}",
-                    f"{pct[0]:.1f}", f"{pct[1]:.1f}"]
+            row += [f"{d:.1f} ± {ds:.1f}", f"{p:.1f} ± {ps:.1f}", f"{milp:.1f}"]
         else:
-            row += ["–"] * 5
-        stats = {m: cells.mean_std(m, T, pollen) for m in ours}
-        row += ["–" if stats[m][0] != stats[m][0] else f"{stats[m][0]:.1f} ± {stats[m][1]:.1f}"
-                for m in ours]
+            row += ["–"] * 3
+        if literal:
+            row.append(_mean_std(stats[LITERAL]))
+        if ref:
+            pct = TABLE7[T][1]
+            row += [f"{pct[0]:.1f}", f"{pct[1]:.1f}"]
+        else:
+            row += ["–"] * 2
+        row += [_mean_std(stats[m]) for m in rest]
         if "milp_paper" in ours:
             base = stats["milp_paper"][0]
             row += [f"{100 * stats[m][0] / base:.1f}" if base else "–"
                     for m in ours if m != "milp_paper"]
+        base = stats[LITERAL][0] if literal else 0.0
+        row += [f"{100 * stats[m][0] / base:.1f}" if base else "–" for m in against_literal]
         rows.append(row)
         csv_rows += [[T, m, *stats[m]] for m in ours]
     notes = [("Paper: Tables 6 and 7 of the paper (its DDQN, PG and MILP). Ours: this study, "
               "mean ± std over scenarios × runs; % of MILP is mean pollen over the paper "
               "MILP's mean on the same scenarios.")]
+    if literal:
+        notes.append(literal_note())
     return Table("Pollen beside the paper's Tables 6-7", header, rows, notes,
                  ["T", "model", "pollen_mean", "pollen_std"], csv_rows)
+
+
+def _mean_std(stat: tuple[float, float]) -> str:
+    return "–" if stat[0] != stat[0] else f"{stat[0]:.1f} ± {stat[1]:.1f}"

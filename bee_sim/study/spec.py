@@ -23,7 +23,7 @@ from ..milp import SOLVERS
 from ..policies import policy_names, takes_checkpoint
 from ..schema import ConfigError, build, parse_override, read_tree, schema, set_dotted, show, spec
 
-MILP_MODELS = ("milp_paper", "milp_oracle", "milp_static")
+MILP_MODELS = ("milp_paper", "milp_oracle", "milp_static", "milp_paper_literal")
 FIGURES = ("pollen", "efficiency", "hd_percent", "flowers")
 
 

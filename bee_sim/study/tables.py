@@ -15,15 +15,26 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..milp import LiteralOptions
 from .stats import METRICS, Cells, format_p, pairs, priority_metric, ranksum_p
 
 NAMES = {"random": "Random", "greedy": "Greedy", "ddqn": "DDQN", "pg": "PG",
-         "milp_paper": "MILP", "milp_oracle": "MILP oracle", "milp_static": "static plan"}
+         "milp_paper": "MILP", "milp_oracle": "MILP oracle", "milp_static": "static plan",
+         "milp_paper_literal": "MILP (paper, literal)"}
+LITERAL = "milp_paper_literal"
 LEVEL_NAMES = {0.99: "High", 0.6: "Medium", 0.3: "Low"}
 
 
 def name(model: str) -> str:
     return NAMES.get(model, model)
+
+
+def literal_note() -> str:
+    """What the literal MILP's numbers are, for the notes of a table that shows them."""
+    return (f"{name(LITERAL)}: the paper's MILP as its sec. 4.9 writes it (harvest variables, "
+            f"its five constraint families, every window hard; {LiteralOptions().label}; no "
+            f"energy, no offload, no failures). Its pollen is the MILP's own objective, not a "
+            f"world score, and it bounds nothing in the world (docs/milp.md).")
 
 
 @dataclass
@@ -135,6 +146,8 @@ class Tables:
                                  len(self.c.values(m, T, METRICS["pollen"]))])
         notes = [("Mean ± std over scenarios × runs. **Bold**: best policy per column group; "
                   "†: mean pollen above the paper MILP's (perfect information, no failures).")]
+        if LITERAL in self.milps:
+            notes.append(literal_note())
         t = Table("Table 6. Pollen harvested (mean ± std), flowers harvested, HD%", header,
                   rows, notes, ["T", "model", "pollen_mean", "pollen_std", "flowers_mean",
                                 "flowers_std", "hd_mean", "hd_std", "n"], csv_rows)
@@ -167,7 +180,8 @@ class Tables:
             for ref, pct in ratios.items():
                 top = max((v for m, v in pct.items() if m in self.policies and v == v),
                           default=None)
-                bound = ref in ("milp_paper", "milp_oracle")  # a static plan is no bound
+                # a static plan is no bound, nor is the literal MILP (it ignores offloads)
+                bound = ref in ("milp_paper", "milp_oracle")
                 for m, v in pct.items():
                     text = "–" if v != v else f"{v:.1f}" + (" †" if bound and v > 100 + 1e-9
                                                             else "")
@@ -180,16 +194,20 @@ class Tables:
                 if self.c.has(m, T):
                     eff = self.c.mean_std(m, T, METRICS["efficiency"])
                     pcts = [ratios.get(r, {}).get(m, "") for r in
-                            ("milp_paper", "milp_oracle", "milp_static")]
+                            ("milp_paper", "milp_oracle", "milp_static", LITERAL)]
                     csv_rows.append([T, m, *eff, *pcts,
                                      self.c.mean_std(m, T, METRICS["hd_percent"])[0]])
         notes = [("Harvest eff.: pollen as % of the pollen available (mean over instances). "
                   "% of X: mean pollen as % of X's mean pollen on the same scenarios (the "
                   "paper's \"% of MILP objective\"); †: above 100% of a MILP bound (paper or "
                   "oracle; beating the static plan is expected). **Bold**: best policy.")]
+        if LITERAL in self.milps:
+            notes.append(literal_note() + " % of it is the paper's \"% of MILP\" read "
+                         "literally.")
         t = Table("Table 7. Harvest efficiency, % of each MILP baseline, HD%", header, rows,
                   notes, ["T", "model", "efficiency_mean", "efficiency_std", "pct_of_milp_paper",
-                          "pct_of_milp_oracle", "pct_of_milp_static", "hd_mean"], csv_rows)
+                          "pct_of_milp_oracle", "pct_of_milp_static",
+                          "pct_of_milp_paper_literal", "hd_mean"], csv_rows)
         p = self._pvalues("Table 7 p-values", {"harvest eff.": METRICS["efficiency"],
                                                "HD%": METRICS["hd_percent"]})
         return t, p
