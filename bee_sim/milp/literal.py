@@ -61,10 +61,9 @@ from .solve import (
     Plan,
     Solution,
     SolveOptions,
-    _available_solvers,
     _make_solver,
     _status_and_bound,
-    solver_available,
+    ready,
 )
 
 LITERAL = "paper_literal"
@@ -267,11 +266,7 @@ def solve_literal(cfg: Config, scenario: Scenario, literal: LiteralOptions | Non
     threads apply)."""
     literal = LiteralOptions() if literal is None else literal
     literal.check()
-    options = SolveOptions() if options is None else options
-    options.check()
-    if not solver_available(options.solver):
-        raise MilpError(f"solver {options.solver} is not available here (PuLP: "
-                        f"{', '.join(_available_solvers()) or 'none'})")
+    options = ready(options)
     t0 = time.perf_counter()
     opts = literal_options(scenario, literal.tasks)
     # with own task sets no constraint couples two bees (a flower's options are all its

@@ -110,15 +110,21 @@ def solver_available(name: str) -> bool:
     return solver.available()
 
 
-def solve(cfg: Config, scenario: Scenario, variant: str,
-          options: SolveOptions | None = None) -> Solution:
-    """Build and solve the `variant` MILP ("paper" or "oracle") of one scenario; `options`
-    default to `SolveOptions()`."""
+def ready(options: SolveOptions | None) -> SolveOptions:
+    """`options` (default `SolveOptions()`), checked, with their solver available here."""
     options = SolveOptions() if options is None else options
     options.check()
     if not solver_available(options.solver):
         raise MilpError(f"solver {options.solver} is not available here (PuLP: "
                         f"{', '.join(_available_solvers()) or 'none'})")
+    return options
+
+
+def solve(cfg: Config, scenario: Scenario, variant: str,
+          options: SolveOptions | None = None) -> Solution:
+    """Build and solve the `variant` MILP ("paper" or "oracle") of one scenario; `options`
+    default to `SolveOptions()`."""
+    options = ready(options)
     import pulp  # optional and slow to import (see the module's docstring)
     t0 = time.perf_counter()
     cand = candidates(cfg, scenario, variant)
