@@ -82,7 +82,7 @@ def test_exhaustive_search_finds_the_known_optimum(tiny_cfg):
 
 
 def test_the_oracle_equals_exhaustive_search_on_tiny_worlds():
-    check_worlds(range(120))
+    check_worlds(range(200))
 
 
 @pytest.mark.slow

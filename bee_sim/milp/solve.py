@@ -272,14 +272,22 @@ def extract_plan(cfg: Config, scenario: Scenario, model: Model) -> Plan:
     flower[et, eb] = ef
     adopter = {int(f): int(b) for f, b in zip(ef, eb, strict=True)
                if cand.variant == ORACLE and scenario.owner[f] != b}
+    idle_is_cheaper = cfg.bee.cost.do_nothing <= cfg.bee.cost.offload
     for i, bm in enumerate(model.bees):
         if bm.energy:
-            for t, o in bm.offload.items():
-                if (o.varValue or 0) > 0.5:
-                    kind[t, i] = GROOM_OFFLOAD
-            for t, r in bm.recharge.items():
-                if (r.varValue or 0) > 0.5:
+            carrying = False
+            for t in range(int(cand.active[i])):
+                o, r = bm.offload.get(t), bm.recharge.get(t)
+                if kind[t, i] == HARVEST:
+                    carrying = True
+                elif r is not None and (r.varValue or 0) > 0.5:
                     kind[t, i] = GROOM_RECHARGE
+                elif o is not None and (o.varValue or 0) > 0.5:
+                    # an offload with an empty load is not allowed (the world idles there);
+                    # the model may plan one where it costs nothing it needs
+                    if carrying or not idle_is_cheaper:
+                        kind[t, i] = GROOM_OFFLOAD
+                    carrying = False
             continue
         carrying = False
         for t in range(int(cand.active[i])):
