@@ -186,7 +186,14 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
         time.sleep(1.0)
         kids = children_of(proc.pid)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 130
+        try:
+            code = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            left = [(p, cmdline(p)) for p in kids if alive(p)]
+            proc.kill()
+            pytest.fail(f"the world did not exit within 30 s of Ctrl-C; children alive: "
+                        f"{left}; its stderr ends: {proc.stderr.read()[-2000:]!r}")
+        assert code == 130
         rec = read_recording(run)
         assert not rec.truncated
         summary = rec.summary()
