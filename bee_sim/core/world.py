@@ -282,15 +282,14 @@ class World:
         target = self.task_ids[b, bn, slot]
         target_safe = np.maximum(target, 0)
         # the action mask's rules, on the state as it is now
-        open_ = self._slot_reach[b, bn, slot] & ~self._slot_harvested[b, bn, slot]
-        gives = self._slot_gives[b, bn, slot]
-        spare = energy0 - self._spend_above
-        pays = (kind == GROOM_RECHARGE) | (spare >= self._cost[np.clip(kind, 0, HARVEST)])
-        allowed = (in_range & pays & (~is_harvest | (open_ & gives))
-                   & ((kind != GROOM_OFFLOAD) | (load0 > 0)))
+        mask = self._action_mask()
+        allowed = in_range & (np.take_along_axis(
+            mask, np.where(in_range, act, 0)[..., None], axis=2)[..., 0] > 0)
         invalid = alive & ~allowed
-        late = invalid & is_harvest & open_ & ~gives  # in reach, but it gives nothing now
-        idle = np.where(spare >= self._cost[DO_NOTHING], DO_NOTHING, GROOM_RECHARGE)
+        # in reach of an unharvested flower that gives nothing now: an attempt out of window
+        late = (invalid & is_harvest & self._slot_reach[b, bn, slot]
+                & ~self._slot_harvested[b, bn, slot] & ~self._slot_gives[b, bn, slot])
+        idle = np.where(mask[..., DO_NOTHING] > 0, DO_NOTHING, GROOM_RECHARGE)
         kind = np.where(invalid, idle, np.where(alive, kind, DO_NOTHING))
         harvesting = kind == HARVEST
 
@@ -466,13 +465,7 @@ class World:
         # its name says and the bee has the energy for it (docs/rules.md, energy)
         self._slot_gives = (self._slot_pollen * harvest.share(
             t, self._slot_t_min, self._slot_t_max, self._slot_hard, self.cfg.flowers)) > 0
-        spare = (self.energy - self._spend_above)[..., None]                # (B, N, 1)
-        pays = spare >= self._cost[None, None, :]                             # (B, N, 4)
-        action_mask = np.empty((B, N, self.n_actions), np.int8)
-        action_mask[..., DO_NOTHING] = pays[..., DO_NOTHING]
-        action_mask[..., GROOM_OFFLOAD] = pays[..., GROOM_OFFLOAD] & (self.load > 0)
-        action_mask[..., GROOM_RECHARGE] = 1
-        action_mask[..., HARVEST:] = open_ & self._slot_gives & pays[..., HARVEST:]
+        action_mask = self._action_mask()
         dead = ~self.alive
         if dead.any():
             action_mask[dead] = 0
@@ -495,6 +488,20 @@ class World:
         return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
                            orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,
                            task_ids=self.task_ids.copy(), orphan_ids=orphan_ids)
+
+    def _action_mask(self) -> np.ndarray:
+        """(B, N, A) int8: the actions the rules allow an active bee in the state as it is now
+        (the observation's mask, and the check of `begin_step`). "Can pay": an action other
+        than a recharge must leave the energy for a recharge; "gives": a harvest must give
+        pollen and an offload needs a load (docs/rules.md, energy)."""
+        pays = (self.energy - self._spend_above)[..., None] >= self._cost      # (B, N, 4)
+        mask = np.empty((self.B, self.N, self.n_actions), np.int8)
+        mask[..., DO_NOTHING] = pays[..., DO_NOTHING]
+        mask[..., GROOM_OFFLOAD] = pays[..., GROOM_OFFLOAD] & (self.load > 0)
+        mask[..., GROOM_RECHARGE] = 1
+        mask[..., HARVEST:] = (self._slot_reach & ~self._slot_harvested & self._slot_gives
+                               & pays[..., HARVEST:])
+        return mask
 
     def _orphan_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The shared orphan list: the first O orphans by flower id, per scenario, as each bee
