@@ -4,10 +4,12 @@ the schema.
 A config is loaded from a file (which may `extends:` another), overridden by `--set key=value`
 pairs, and validated field by field (bee_sim.schema). Every problem is a one-line
 `ConfigError` that names the file and the dotted key, so the command line can print it and
-exit instead of a traceback. It holds the world's settings only: the grid, the bees, the
-flowers, the failures, the reward, the claim rule and the greedy reference policy. The
-learners' settings live with the learners (bee_agents.config), the study's in its
-experiment file (bee_sim.study.spec).
+exit instead of a traceback; that includes a world too big to allocate (`WORLD_BYTES_CAP`,
+refused before anything is) and a YAML file too big, too deep or with aliases
+(bee_sim.schema). It holds the world's settings only: the grid, the bees, the flowers, the
+failures, the reward, the claim rule and the greedy reference policy. The learners' settings
+live with the learners (bee_agents.config), the study's in its experiment file
+(bee_sim.study.spec).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from .schema import spec as _spec
 
 __all__ = [
     "LEGACY_SECTIONS",
+    "WORLD_BYTES_CAP",
     "Config",
     "ConfigError",
     "config_dir",
@@ -42,8 +45,69 @@ __all__ = [
     "load_config",
     "resolve_path",
     "shipped_dirs",
+    "world_bytes",
     "world_tree",
 ]
+
+# ---------------------------------------------------------------------------- size
+
+# One scenario's world (bee_sim.core.World, with the observation it hands out) must fit this,
+# so a config that cannot be allocated is refused in one line when it is read, not with a
+# MemoryError mid-run. The paper's largest worlds (grid 50, 50 bees, 1,000 flowers, a task
+# and an orphan slot per flower) need about 11 MiB; a batch of B scenarios (a batched env, a
+# learner) needs B times as much. docs/rules.md ("Config bounds") says how the estimate is made.
+WORLD_BYTES_CAP = 256 << 20
+
+# Bytes per item, by what the world's arrays scale with (bee_sim.core.world); counted from
+# its arrays, rounded up. The config cannot import the core (tests/test_layers.py), so
+# tests/test_config.py checks these against a built World.
+_SLOT_BYTES = 128    # per task slot of a bee, beside its reach row (env.grid bools): the
+#                      flower's 9 float32 features in the state and the observation, 5 int64/
+#                      float64 (ids twice, window, pollen), 7 flags
+_ORPHAN_BYTES = 40   # per orphan slot a bee sees: 9 float32 features and a mask byte
+_FLOWER_BYTES = 128  # per flower: 9 float32 features, 10 int64/float64, 3 flags
+_BEE_BYTES = 256     # per bee: position, energy, load, failure, 6 float32 features, ...
+
+
+def world_bytes(env: EnvConfig) -> dict[str, int]:
+    """About how many bytes one scenario's world needs, by part (their sum is the total)."""
+    n = env.bees
+    return {"task slots": n * env.max_tasks * (env.grid + _SLOT_BYTES),
+            "orphan slots": n * env.max_orphans * _ORPHAN_BYTES,
+            "flowers": env.flowers * _FLOWER_BYTES,
+            "bees": n * _BEE_BYTES}
+
+
+def _size(n: float) -> str:
+    value, unit = (n / 2**30, "GiB") if n >= 2**30 else (n / 2**20, "MiB")
+    return f"{value:.1f}".removesuffix(".0") + f" {unit}"
+
+
+def _check_size(e: EnvConfig, source: str) -> None:
+    """Refuse a world one scenario of which needs over WORLD_BYTES_CAP, naming the largest
+    factor of its largest part."""
+    parts = world_bytes(e)
+    total = sum(parts.values())
+    if total <= WORLD_BYTES_CAP:
+        return
+    part = max(parts, key=lambda p: parts[p])
+    factors: dict[str, int]
+    if part == "task slots":
+        factors = {"bees": e.bees, "max_tasks": e.max_tasks, "grid": e.grid}
+        detail = (f"env.bees {e.bees} x env.max_tasks {e.max_tasks} task slots x "
+                  f"(env.grid {e.grid} + {_SLOT_BYTES}) bytes")
+    elif part == "orphan slots":
+        factors = {"bees": e.bees, "max_orphans": e.max_orphans}
+        detail = (f"env.bees {e.bees} x env.max_orphans {e.max_orphans} orphan slots x "
+                  f"{_ORPHAN_BYTES} bytes")
+    else:   # not reachable within the fields' ranges; kept so the message is always right
+        factors = {part: getattr(e, part)}
+        detail = f"{part}: {_size(parts[part])}"
+    key = max(factors, key=lambda k: factors[k])
+    raise ConfigError(f"{source}: env.{key}: one scenario's world needs about {_size(total)} "
+                      f"(mostly {detail}), over the cap of {_size(WORLD_BYTES_CAP)} per "
+                      f"scenario; lower env.{key}")
+
 
 # ---------------------------------------------------------------------------- schema
 
@@ -56,6 +120,7 @@ class EnvConfig:
     assignment: str = _spec(choices=("reachable", "random"))
     max_tasks: int = _spec(1, 100000)
     max_orphans: int = _spec(1, 100000)
+    action_mask: str = _spec(choices=("rules", "pays"))
 
 
 @schema
@@ -169,6 +234,12 @@ class Config:
             raise ConfigError(f"{source}: env.flowers: flowers sit on distinct cells, so at "
                               f"most {e.grid * e.grid} on a {e.grid}x{e.grid} grid, "
                               f"got {e.flowers}")
+        for key, holds in (("max_tasks", "a bee's task set"), ("max_orphans", "the orphan list")):
+            if getattr(e, key) > e.grid * e.grid:
+                raise ConfigError(f"{source}: env.{key}: {holds} holds distinct flowers, one a "
+                                  f"cell, so at most {e.grid * e.grid} slots on a "
+                                  f"{e.grid}x{e.grid} grid, got {getattr(e, key)}")
+        _check_size(e, source)
         if len(fl.priority_weights) != len(fl.priorities):
             raise ConfigError(f"{source}: flowers.priority_weights: expected one weight per "
                               f"priority ({len(fl.priorities)}), got {len(fl.priority_weights)}")
