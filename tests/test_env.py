@@ -84,3 +84,62 @@ def test_reset_on_a_given_scenario_and_the_task_ids(tiny_cfg):
     env.reset(options={"scenario": scenario})
     ids = env.task_ids("bee_1")
     assert sorted(ids[ids >= 0].tolist()) == np.flatnonzero(scenario.owner == 1).tolist()
+
+
+# ------------------------------------------------------------------ the centralised state
+
+def needs_world_state() -> None:
+    from bee_sim.core import World
+    if not (hasattr(World, "state") and hasattr(World, "state_size")):
+        pytest.skip("World.state() / World.state_size are not in bee_sim/core/world.py yet")
+
+
+def test_the_state_space_comes_from_the_config_without_a_world(tiny_cfg):
+    env = bee_sim.parallel_env(config=tiny_cfg)
+    space = env.state_space
+    e = tiny_cfg.env
+    assert space.shape == (e.bees * 6 + e.flowers * 10,)
+    assert space.dtype == np.float32
+    assert (space.low == 0).all() and (space.high == 1).all()
+    assert env.state_space is space   # one object: seeding it sticks
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before state\(\)"):
+        env.state()
+
+
+@pytest.mark.parametrize("preset", ["tiny", "default"])
+def test_the_state_lies_in_its_space_and_follows_the_world(preset):
+    needs_world_state()
+    env = bee_sim.parallel_env(config=preset)
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=4)
+    assert env.state_space.shape == (env.world.state_size,)
+    state = env.state()
+    while env.agents:
+        assert state.shape == env.state_space.shape
+        assert env.state_space.contains(state), (state.min(), state.max(), state.dtype)
+        actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"])))
+                   for a in env.agents}
+        obs, *_ = env.step(actions, {a: rng.random(env.cfg.env.max_orphans)
+                                     for a in env.agents})
+        after = env.state()
+        assert not np.array_equal(after, state)   # time moves, at least
+        state = after
+    assert env.state_space.contains(state)
+
+
+def test_the_state_is_the_same_for_the_same_seed_and_actions(tiny_cfg):
+    needs_world_state()
+    envs = [bee_sim.parallel_env(config=tiny_cfg) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=7)
+    rng = np.random.default_rng(2)
+    while envs[0].agents:
+        np.testing.assert_array_equal(envs[0].state(), envs[1].state())
+        actions = {a: int(rng.integers(0, envs[0].action_space(a).n)) for a in envs[0].agents}
+        claims = {a: rng.random(tiny_cfg.env.max_orphans) for a in envs[0].agents}
+        for env in envs:
+            env.step(actions, claims)
+    np.testing.assert_array_equal(envs[0].state(), envs[1].state())
+    held = envs[0].state()
+    envs[0].reset(seed=8)
+    assert not np.array_equal(held, envs[0].state())   # a copy: a new episode leaves it
