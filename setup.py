@@ -29,7 +29,8 @@ setup(
         ("bin", ["scripts/ros2", "scripts/bee-sim"]),
     ],
     python_requires=">=3.11",
-    install_requires=["numpy>=2", "PyYAML", "pillow", "gymnasium>=1", "pettingzoo>=1.25"],
+    install_requires=["numpy>=2", "numba>=0.61", "PyYAML", "pillow", "gymnasium>=1",
+                      "pettingzoo>=1.25"],
     extras_require={
         "ros": ROS,
         "learners": LEARNERS,

@@ -11,6 +11,7 @@ env:
   assignment: reachable    # reachable: each flower to a bee whose row can reach it (balanced); random: paper's blind draw
   max_tasks: 24            # task-set slots in an observation (initial task set + adopted orphans)
   max_orphans: 16          # orphan-list slots in an observation (the first 16 orphans by flower id)
+  action_mask: rules       # the observation's mask: rules (what the rules allow) or pays (also no harvest into a full load, where it would keep nothing; docs/rules.md)
 
 flowers:
   pollen: [10, 20]         # p_j ~ uniform integers, inclusive (about 1,500 per scenario)

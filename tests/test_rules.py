@@ -135,6 +135,21 @@ def test_a_harvest_into_a_full_load_earns_only_the_penalty(tiny_cfg):
     assert res.reward[0, 0] == pytest.approx(-10)
 
 
+@pytest.mark.parametrize("mask, shown", [("rules", 1), ("pays", 0)])
+def test_the_pays_mask_leaves_out_a_harvest_into_a_full_load(tiny_cfg, mask, shown):
+    """env.action_mask=pays hides a harvest that would keep nothing; it is still allowed
+    by the rules (the mask is advice to the policy, not a rule) and plays as under rules."""
+    world = one_bee_world(tiny_cfg.replace(**{"env.action_mask": mask}))
+    assert world.obs.action_mask[0, 0, HARVEST] == 1
+    world.load[0, 0] = 100.0
+    world.lose(0, [])   # observe again, now with the full load
+    assert world.obs.action_mask[0, 0, HARVEST] == shown
+    assert world.obs.action_mask[0, 0, GROOM_OFFLOAD] == 1
+    res = step1(world, HARVEST + 0)
+    assert not res.invalid[0, 0] and world.harvested[0, 0]
+    assert res.reward[0, 0] == pytest.approx(-10)
+
+
 def test_pay_lost_pollen_restores_the_full_harvest_reward(tiny_cfg):
     world = one_bee_world(tiny_cfg.replace(**{"reward.pay_lost_pollen": True}))
     world.load[0, 0] = 100.0

@@ -1,4 +1,5 @@
-"""The world's rules, pure numpy: imports neither rclpy nor torch (a test checks it)."""
+"""The world's rules: numpy, with the step's loops compiled by numba; imports neither rclpy nor
+torch (a test checks it)."""
 
 from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
 from .features import BEE_FEATURES, FLOWER_FEATURES, BeeFeature, FlowerFeature

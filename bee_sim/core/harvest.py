@@ -29,3 +29,21 @@ def not_to_pass_up(t: Any, t_min: Any, t_max: Any, hard: Any,
     after it with a share left (the missed-harvest penalty; greedy's targets)."""
     inside = (t_min <= t) & (t <= t_max)
     return np.asarray(inside | ((t > t_max) & (share(t, t_min, t_max, hard, flowers) > 0)))
+
+
+# The same two rules for one harvest, in scalar form: the compiled step (kernels.py) calls
+# these; tests/test_rules.py checks them against the array forms above on every case.
+
+def share_at(t: int, t_min: int, t_max: int, hard: bool, early_yield: float,
+             late_yield: float) -> float:
+    """`share` for one harvest, with the flowers' two yields given as numbers."""
+    if t < t_min:
+        return 0.0 if hard else early_yield
+    if t <= t_max:
+        return 1.0
+    return 0.0 if hard else late_yield
+
+
+def not_to_pass_up_at(t: int, t_min: int, t_max: int, hard: bool, late_yield: float) -> bool:
+    """`not_to_pass_up` for one harvest."""
+    return (t_min <= t <= t_max) or (t > t_max and not hard and late_yield > 0)

@@ -40,3 +40,11 @@ def steps_until_reach(bee_row: np.ndarray, bee_col: np.ndarray, flower_row: np.n
         col = (bee_col + ahead) % grid
         steps = np.where(in_reach(bee_row, col, flower_row, flower_col, grid), ahead, steps)
     return steps
+
+
+def in_reach_at(bee_row: int, bee_col: int, flower_row: int, flower_col: int,
+                grid: int) -> bool:
+    """`in_reach` for one bee and one flower, in scalar form for the compiled step
+    (kernels.py); tests/test_rules.py checks it against `in_reach` on every cell."""
+    gap = abs(bee_col - flower_col)
+    return abs(bee_row - flower_row) + min(gap, grid - gap) <= 1

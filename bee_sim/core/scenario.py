@@ -172,15 +172,17 @@ def _assign(mode: str, bee_row: np.ndarray, flower_row: np.ndarray,
         return rng.integers(0, n, size=m, dtype=np.int64)
     # reachable: each flower to the least-loaded bee whose row reaches it; seeded ties
     order = rng.permutation(m)
-    rank = rng.permutation(n)  # tie-break: lower rank wins
-    can = row_reaches(bee_row[:, None], flower_row[None, :])  # (N, M)
-    load = np.zeros(n, dtype=np.int64)
-    owner = np.empty(m, dtype=np.int64)
-    for j in order:
-        eligible = np.flatnonzero(can[:, j])
-        if eligible.size == 0:
-            eligible = np.arange(n)  # nobody reaches it: it still needs an owner
-        best = eligible[np.lexsort((rank[eligible], load[eligible]))[0]]
+    rank = rng.permutation(n).tolist()  # tie-break: lower rank wins
+    rows = np.unique(flower_row)
+    can = row_reaches(bee_row[:, None], rows[None, :])  # (N, rows)
+    everyone = list(range(n))  # nobody reaches a flower: it still needs an owner
+    by_row = {int(r): np.flatnonzero(can[:, k]).tolist() or everyone
+              for k, r in enumerate(rows)}
+    load = [0] * n
+    owner = [0] * m
+    frow = flower_row.tolist()
+    for j in order.tolist():  # sequential: each choice sees the loads before it
+        best = min(by_row[frow[j]], key=lambda i: (load[i], rank[i]))
         owner[j] = best
         load[best] += 1
-    return owner
+    return np.array(owner, dtype=np.int64)

@@ -1,10 +1,12 @@
 """The rules of the bee-foraging world, written once, for B scenarios stepped together.
 
-`World` holds B scenarios of the same shape (grid, bees, flowers, horizon) as arrays with a
-leading batch axis and applies one timestep to all of them with array operations. The single
-environment is the same code with B = 1, so the PettingZoo env, the batched env, the ROS 2
-world node, the MILP check and the renderer all see one set of rules. docs/rules.md explains
-each rule and where the paper left it open.
+`World` holds B scenarios of the same shape (grid, bees, flowers) as arrays with a leading
+batch axis and applies one timestep to all of them; each scenario keeps its own step and
+horizon, so a batch can hold mixed horizons and reset its rows one by one. The loops over
+bees and slots are compiled (kernels.py). The single environment is the same code with
+B = 1, so the PettingZoo env, the batched env, the ROS 2 world node, the MILP check and the
+renderer all see one set of rules. docs/rules.md explains each rule and where the paper left
+it open.
 
 Order of one step t (the bees act at their step-t positions, then move):
   1. each active bee's action is checked; an action the rules do not allow now (a harvest
@@ -27,28 +29,29 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
-from . import harvest
-from .actions import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, n_actions
+from . import kernels
+from .actions import n_actions
 from .claims import NO_WINNER, resolve_claims
-from .features import BEE_FEATURES, FLOWER_FEATURES, BeeFeature, FlowerFeature
+from .features import BEE_FEATURES, FLOWER_FEATURES, FlowerFeature
 from .reach import in_reach
 from .scenario import Scenario
 from .score import Score
 
-_HARVESTED, _T_MAX = FlowerFeature.HARVESTED, FlowerFeature.T_MAX
-_URGENCY, _IN_REACH = FlowerFeature.URGENCY, FlowerFeature.IN_REACH
+_T_MAX = FlowerFeature.T_MAX
 
 # CAUSE_ENERGY no longer happens (a bee keeps the energy to recharge); older recordings hold it
 CAUSE_NONE, CAUSE_STOCHASTIC, CAUSE_ENERGY, CAUSE_LOST = 0, 1, 2, 3
 CAUSES = ("none", "stochastic", "energy", "lost")
 
+STATS = kernels.STATS  # a scenario's counters, `World.stats`
 
-def urgency(t_max_frac: np.ndarray, now_frac: float) -> np.ndarray:
+
+def urgency(t_max_frac: np.ndarray, now_frac: float | np.ndarray) -> np.ndarray:
     """u_j = 1 - max(0, t_max_j - t) / T (sec. 4.5), from the normalised t_max feature."""
     return (1.0 - np.maximum(t_max_frac - np.float32(now_frac), 0.0)).astype(np.float32)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Observation:
     """Every bee's local observation (eq. 1, Table 3), for all B scenarios.
 
@@ -66,17 +69,18 @@ class Observation:
     orphan_ids: np.ndarray   # (B, O) int64
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class StepResult:
     reward: np.ndarray       # (B, N) float64, eq. 11 (0 for bees that were not active)
     acted: np.ndarray        # (B, N) bool, the bees that were active this step
     failed: np.ndarray       # (B, N) bool, bees that failed during this step
     invalid: np.ndarray      # (B, N) bool, actions done as DO_NOTHING because not allowed
     adopted: np.ndarray      # (B, N) int64, orphans each bee adopted this step
-    done: bool               # the horizon is reached (every scenario ends together)
+    done: bool               # every scenario has reached its horizon
+    ended: np.ndarray        # (B,) bool, the scenarios that have reached their horizon
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class PendingStep:
     """A step between `begin_step` and `end_step`."""
     reward: np.ndarray
@@ -85,23 +89,23 @@ class PendingStep:
 
 
 class World:
-    """B scenarios under one config, stepped in lockstep."""
+    """B scenarios under one config, stepped together; each keeps its own step and horizon."""
 
     def __init__(self, cfg: Config, scenarios: Sequence[Scenario]):
         if not scenarios:
             raise ValueError("World needs at least one scenario")
+        kernels.compile_kernels()
         first = scenarios[0]
         for s in scenarios:
-            if (s.grid, s.n_bees, s.n_flowers, s.horizon) != (first.grid, first.n_bees,
-                                                              first.n_flowers, first.horizon):
-                raise ValueError("a batch needs scenarios of one shape (grid, bees, flowers, "
-                                 "horizon)")
+            if (s.grid, s.n_bees, s.n_flowers) != (first.grid, first.n_bees, first.n_flowers):
+                raise ValueError("a batch needs scenarios of one shape (grid, bees, flowers)")
         self.cfg = cfg
         self.scenarios = list(scenarios)
         self.B, self.N, self.M = len(scenarios), first.n_bees, first.n_flowers
-        self.grid, self.horizon = first.grid, first.horizon
+        self.grid = first.grid
         self.K, self.O = cfg.env.max_tasks, cfg.env.max_orphans
         self.n_actions = n_actions(self.K)
+        self.horizons = np.array([s.horizon for s in scenarios], dtype=np.int64)
         def stack(name: str) -> np.ndarray:
             return np.stack([getattr(s, name) for s in scenarios])
         self.flower_row, self.flower_col = stack("flower_row"), stack("flower_col")
@@ -113,30 +117,64 @@ class World:
                                                self.priority)
         self._b = np.arange(self.B)[:, None]           # batch index, broadcasts over (B, N)
         self._bn = np.arange(self.N)[None, :]          # bee index
-        b = cfg.bee
+        b, rw = cfg.bee, cfg.reward
         g1 = max(self.grid - 1, 1)
-        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, self.horizon], float)
+        # the scales of the bee features; the time's is each row's horizon
+        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, 1], float)
         self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
                                b.cost.harvest], dtype=np.int64)
         # energy a bee may spend on an action other than a recharge: it keeps the energy to
         # recharge, so it never runs out (docs/rules.md, energy)
         self._spend_above = b.energy_min + b.cost.recharge
+        self._reward_terms = np.array([rw.harvest, rw.groom, rw.do_nothing, rw.missed_harvest,
+                                       rw.missed_offload, rw.missed_recharge, rw.hard_deadline,
+                                       rw.useful_offload_above, rw.useful_recharge_below,
+                                       rw.low_energy_below], dtype=np.float64)
+        self._act_scalars = (b.energy_max, float(b.capacity), float(cfg.flowers.soft_early_yield),
+                             float(cfg.flowers.soft_late_yield))
+        self._pay_lost_pollen = bool(rw.pay_lost_pollen)
+        self._mask_pays = cfg.env.action_mask == "pays"
+        co = rw.cooperation
+        self._cooperation = np.array([co.low, co.alt, co.same, co.none], dtype=np.float64)
         # Static flower features, per flower; gathered into slots at reset and on adoption.
-        g1 = max(self.grid - 1, 1)
+        T = self.horizons[:, None]
         self._flower_static = np.zeros((self.B, self.M, len(FLOWER_FEATURES)), np.float32)
         self._flower_static[..., FlowerFeature.X] = self.flower_col / g1
         self._flower_static[..., FlowerFeature.Y] = self.flower_row / g1
-        self._flower_static[..., FlowerFeature.T_MIN] = self.t_min / self.horizon
-        self._flower_static[..., FlowerFeature.T_MAX] = self.t_max / self.horizon
+        self._flower_static[..., FlowerFeature.T_MIN] = self.t_min / T
+        self._flower_static[..., FlowerFeature.T_MAX] = self.t_max / T
         self._flower_static[..., FlowerFeature.PRIORITY] = self.priority
         self._flower_static[..., FlowerFeature.HARD] = self.hard
         self.reset()
+
+    # ------------------------------------------------------------------ time
+
+    @property
+    def t(self) -> int:
+        """The step every scenario is at (a batch reset row by row has no one step)."""
+        if (self.steps != self.steps[0]).any():
+            raise ValueError("the scenarios of this batch are at different steps: "
+                             "read world.steps")
+        return int(self.steps[0])
+
+    @property
+    def horizon(self) -> int:
+        """The horizon T of every scenario (a batch of mixed horizons has no one T)."""
+        if (self.horizons != self.horizons[0]).any():
+            raise ValueError("the scenarios of this batch have different horizons: "
+                             "read world.horizons")
+        return int(self.horizons[0])
+
+    @property
+    def ended(self) -> np.ndarray:
+        """(B,) True for scenarios whose episode has reached its horizon."""
+        return self.steps >= self.horizons
 
     # ------------------------------------------------------------------ state
 
     def reset(self) -> Observation:
         B, N, M, K = self.B, self.N, self.M, self.K
-        self.t = 0
+        self.steps = np.zeros(B, dtype=np.int64)
         self.bee_col = self._bee_col0.copy()
         self.energy = np.full((B, N), self.cfg.bee.energy_max, dtype=np.int64)
         self.load = np.zeros((B, N))
@@ -149,28 +187,21 @@ class World:
         self.adopted = np.zeros((B, M), dtype=bool)
         # Task slots: the initial task set in flower-id order; adoptions append.
         self.task_ids = np.full((B, N, K), -1, dtype=np.int64)
-        self.n_tasks = np.zeros((B, N), dtype=np.int64)
+        held = self.owner[..., None] == np.arange(N)                       # (B, M, N)
+        self.n_tasks = held.sum(axis=1)
+        if (self.n_tasks > K).any():
+            bi, i = np.argwhere(self.n_tasks > K)[0]
+            raise ValueError(f"scenario {self.scenarios[bi].seed}: bee {i} holds more than "
+                             f"env.max_tasks={K} flowers; raise env.max_tasks")
+        slot = np.take_along_axis(np.cumsum(held, axis=1), self.owner[..., None], 2)[..., 0] - 1
         self._init_slots()
-        sb, sn, sk, sj = [], [], [], []
-        for bi in range(B):
-            for j in range(M):
-                i = self.owner[bi, j]
-                if self.n_tasks[bi, i] >= K:
-                    raise ValueError(f"scenario {self.scenarios[bi].seed}: bee {i} holds more "
-                                     f"than env.max_tasks={K} flowers; raise env.max_tasks")
-                sb.append(bi)
-                sn.append(i)
-                sk.append(self.n_tasks[bi, i])
-                sj.append(j)
-                self.n_tasks[bi, i] += 1
-        self._put_slots(np.array(sb, np.int64), np.array(sn, np.int64),
-                        np.array(sk, np.int64), np.array(sj, np.int64))
-        self.stats = {k: np.zeros(B, dtype=np.float64) for k in (
-            "pollen", "pollen_lost", "flowers", "hard_in_window", "invalid", "late_harvests",
-            "orphans", "orphans_adopted", "orphans_harvested", "claims_rejected",
-            "reward")}
+        self._put_slots(np.repeat(np.arange(B), M), self.owner.ravel(), slot.ravel(),
+                        np.tile(np.arange(M), B))
+        self._stats = np.zeros((len(STATS), B))
+        self.stats = dict(zip(STATS, self._stats, strict=True))   # views of its rows
         self.priority_harvested = np.zeros((B, len(self.cfg.flowers.priorities)))
         self._pending = False
+        self._over = False         # some scenario has reached its horizon
         self._any_orphans = False  # skip the orphan list while no scenario has one
         self._fail(self.alive & (self.fail_step == 0), CAUSE_STOCHASTIC)
         self.obs = self._observe()
@@ -188,6 +219,10 @@ class World:
         self._slot_pollen = np.zeros((B, N, K))
         # in reach of slot k when the bee is at column c: (B, N, grid, K), from in_reach
         self._slot_reach_at = np.zeros((B, N, self.grid, K), dtype=bool)
+        # what the last observation found: reach and yield per slot
+        self._slot_reach = np.zeros((B, N, K), dtype=bool)
+        self._slot_gives = np.zeros((B, N, K), dtype=bool)
+        self._harvestable_now = np.zeros((B, N), dtype=bool)
 
     def _put_slots(self, b: np.ndarray, i: np.ndarray, k: np.ndarray, j: np.ndarray) -> None:
         """Put flower j[e] into slot k[e] of bee i[e] in scenario b[e]."""
@@ -210,7 +245,7 @@ class World:
             return
         self.alive &= ~which
         self.cause[which] = cause
-        self.failed_at[which] = self.t
+        self.failed_at[which] = np.broadcast_to(self.steps[:, None], which.shape)[which]
         lost = which[self._b, self.owner] & ~self.harvested
         self.stats["orphans"] += lost.sum(axis=1)
         self._any_orphans = self._any_orphans or bool(lost.any())
@@ -218,11 +253,12 @@ class World:
     # every array with a leading batch axis: the scenarios' data, then the state of a step
     _BATCHED = ("flower_row", "flower_col", "pollen", "priority", "t_min", "t_max", "hard",
                 "bee_row", "fail_step", "_bee_col0", "_owner0", "_priority_level",
-                "_flower_static", "bee_col", "energy", "load", "alive", "cause", "failed_at",
-                "harvested", "harvested_at", "owner", "adopted", "task_ids", "n_tasks",
-                "_slot_filled", "_slot_static", "_slot_t_min", "_slot_t_max", "_slot_hard",
-                "_slot_harvested", "_slot_pollen", "_slot_reach_at", "_slot_reach",
-                "_slot_gives", "_harvestable_now", "priority_harvested")
+                "_flower_static", "horizons", "steps", "bee_col", "energy", "load", "alive",
+                "cause", "failed_at", "harvested", "harvested_at", "owner", "adopted",
+                "task_ids", "n_tasks", "_slot_filled", "_slot_static", "_slot_t_min",
+                "_slot_t_max", "_slot_hard", "_slot_harvested", "_slot_pollen", "_slot_reach_at",
+                "_slot_reach", "_slot_gives", "_harvestable_now",
+                "priority_harvested")
 
     def take(self, rows: Sequence[int] | np.ndarray) -> World:
         """A world of the given batch rows, each in its current state (rows may repeat).
@@ -240,11 +276,38 @@ class World:
         out.scenarios = [self.scenarios[r] for r in rows]
         out.B = len(rows)
         out._b = np.arange(out.B)[:, None]
-        out.stats = {k: v[rows].copy() for k, v in self.stats.items()}
+        out._stats = self._stats[:, rows].copy()
+        out.stats = dict(zip(STATS, out._stats, strict=True))
         out.obs = Observation(**{f: getattr(self.obs, f)[rows].copy()
                                  for f in Observation.__dataclass_fields__})
         out._any_orphans = bool(out.orphan_flags().any())
+        out._over = bool(out.ended.any())
         return out
+
+    def reset_rows(self, rows: Sequence[int] | np.ndarray, scenarios: Sequence[Scenario]) -> None:
+        """Start new episodes in some rows, on the given scenarios (of this batch's shape);
+        the other rows go on. Their first observation is written into `obs` in place: call
+        it before `obs` is handed on (the batched env's auto-reset does). Between steps only.
+        """
+        if self._pending:
+            raise RuntimeError("reset_rows() between begin_step and end_step")
+        rows = np.asarray(rows, dtype=np.int64)
+        if len(rows) != len(scenarios):
+            raise ValueError(f"{len(rows)} rows for {len(scenarios)} scenarios")
+        if len(rows) == 0:
+            return
+        fresh = World(self.cfg, scenarios)
+        if (fresh.grid, fresh.N, fresh.M) != (self.grid, self.N, self.M):
+            raise ValueError("a batch needs scenarios of one shape (grid, bees, flowers)")
+        for name in self._BATCHED:
+            getattr(self, name)[rows] = getattr(fresh, name)
+        for r, s in zip(rows.tolist(), scenarios, strict=True):
+            self.scenarios[r] = s
+        self._stats[:, rows] = fresh._stats
+        for f in Observation.__dataclass_fields__:
+            getattr(self.obs, f)[rows] = getattr(fresh.obs, f)
+        self._any_orphans = bool(self.orphan_flags().any())
+        self._over = bool(self.ended.any())
 
     def orphan_flags(self) -> np.ndarray:
         """(B, M) True for orphans: unharvested flowers whose owner has failed."""
@@ -253,99 +316,65 @@ class World:
     # ------------------------------------------------------------------ step
 
     def step(self, actions: np.ndarray, claims: np.ndarray | None = None) -> StepResult:
-        """Apply one timestep. `actions` (B, N) ints; `claims` (B, N, O) scores or None."""
-        return self.end_step(self.begin_step(actions), claims=claims)
+        """Apply one timestep. `actions` (B, N) ints; `claims` (B, N, O) scores or None.
+        Both are checked before anything changes."""
+        if claims is not None:
+            claims = _as_claims(claims, (self.B, self.N, self.O))
+        if self._any_orphans or self._over or self._pending:
+            return self._end_step(self.begin_step(actions), claims, None)
+        # no orphan to settle: the whole step is one compiled call (kernels.step)
+        B, N = self.B, self.N
+        act = _as_actions(actions, (B, N))
+        reward, invalid = np.empty((B, N)), np.empty((B, N), dtype=bool)
+        failed, ended = np.empty((B, N), dtype=bool), np.empty(B, dtype=bool)
+        acted = self.alive.copy()
+        obs = self._new_observation()
+        news = kernels.step(
+            act, self.steps, self.horizons, self.alive, self.energy, self.load, self.n_actions,
+            self.task_ids, self._slot_t_min, self._slot_t_max, self._slot_hard,
+            self._slot_harvested, self._slot_pollen, self._slot_reach, self._slot_gives,
+            self._harvestable_now, self._cost, self._spend_above, *self._act_scalars,
+            self._reward_terms, self._pay_lost_pollen, self._cooperation, self.bee_row,
+            self.flower_row, self.priority, self.harvested, self.harvested_at, self.adopted,
+            self._priority_level, self.priority_harvested, self._stats, reward, invalid,
+            self.bee_col, self.grid, self.fail_step, self.owner, self.cause, self.failed_at,
+            CAUSE_STOCHASTIC, failed, ended,
+            self._bee_scale, self._slot_filled, self._slot_static, self._slot_reach_at,
+            self._mask_pays, obs.bee, obs.tasks, obs.action_mask,
+            False, self._flower_static, self.flower_col, obs.orphan_ids, obs.orphans,
+            obs.orphan_mask)
+        self._any_orphans = bool(news & kernels.NEW_ORPHANS)
+        self._over = bool(news & kernels.ENDED)
+        self.obs = obs
+        return StepResult(reward=reward, acted=acted, failed=failed, invalid=invalid,
+                          adopted=np.zeros((B, N), dtype=np.int64),
+                          done=self._over and bool(ended.all()), ended=ended)
 
     def begin_step(self, actions: np.ndarray) -> PendingStep:
-        """Phases 1-3 of a step: actions, energy, rewards.
+        """Phases 1-3 of a step: actions, energy, rewards (the loops are kernels.act).
 
         A distributed world stops here to have the orphan claims settled elsewhere (by the
         retask node, with `resolve_claims`) and then calls `end_step` with the winners.
         """
-        if self.t >= self.horizon:
+        if self._over and self.ended.all():
             raise RuntimeError("the episode is over: call reset()")
         if self._pending:
             raise RuntimeError("begin_step called twice without end_step")
-        cfg, rw = self.cfg, self.cfg.reward
-        B, N, t, T = self.B, self.N, self.t, self.horizon
-        b = self._b
+        B, N = self.B, self.N
         act = _as_actions(actions, (B, N))
-        alive = self.alive
-        energy0, load0 = self.energy, self.load
-
-        # 1. legality ---------------------------------------------------------
-        in_range = (act >= 0) & (act < self.n_actions)
-        is_harvest = in_range & (act >= HARVEST)
-        kind = np.where(is_harvest, HARVEST, act)
-        slot = np.where(is_harvest, act - HARVEST, 0)
-        bn = self._bn
-        target = self.task_ids[b, bn, slot]
-        target_safe = np.maximum(target, 0)
-        # the action mask's rules, on the state as it is now
-        mask = self._action_mask()
-        allowed = in_range & (np.take_along_axis(
-            mask, np.where(in_range, act, 0)[..., None], axis=2)[..., 0] > 0)
-        invalid = alive & ~allowed
-        # in reach of an unharvested flower that gives nothing now: an attempt out of window
-        late = (invalid & is_harvest & self._slot_reach[b, bn, slot]
-                & ~self._slot_harvested[b, bn, slot] & ~self._slot_gives[b, bn, slot])
-        idle = np.where(mask[..., DO_NOTHING] > 0, DO_NOTHING, GROOM_RECHARGE)
-        kind = np.where(invalid, idle, np.where(alive, kind, DO_NOTHING))
-        harvesting = kind == HARVEST
-
-        # 2. effects and rewards ----------------------------------------------
-        t_min, t_max = self._slot_t_min[b, bn, slot], self._slot_t_max[b, bn, slot]
-        in_window = (t_min <= t) & (t <= t_max)
-        hard = self._slot_hard[b, bn, slot]
-        yield_frac = harvest.share(t, t_min, t_max, hard, cfg.flowers)
-        success = harvesting  # the mask allowed only harvests that give pollen
-        gained = np.where(success, self._slot_pollen[b, bn, slot] * yield_frac, 0.0)
-        stored = np.minimum(gained, cfg.bee.capacity - load0)
-        lost = gained - stored
-
-        energy = np.where(alive, energy0 - self._cost[kind], energy0)
-        recharge, offload = kind == GROOM_RECHARGE, kind == GROOM_OFFLOAD
-        energy = np.where(recharge, cfg.bee.energy_max, energy)
-        load = np.where(offload, 0.0, load0 + stored)
-
-        e_max, cap = cfg.bee.energy_max, cfg.bee.capacity
-        # the harvest terms pay for the pollen kept: a harvest into a full load earns nothing
-        kept = (np.ones_like(gained) if rw.pay_lost_pollen
-                else np.divide(stored, gained, out=np.zeros_like(gained), where=gained > 0))
-        base = (np.where(success, rw.harvest * yield_frac * kept, 0.0)
-                + np.where(kind == DO_NOTHING, rw.do_nothing, 0.0)
-                + np.where(offload & (load0 >= rw.useful_offload_above * cap), rw.groom, 0.0)
-                + np.where(recharge & (energy0 < rw.useful_recharge_below * e_max), rw.groom, 0.0)
-                + np.where(alive & self._harvestable_now & ~success, rw.missed_harvest, 0.0)
-                + np.where(lost > 0, rw.missed_offload, 0.0)
-                + np.where(alive & (energy0 < rw.low_energy_below * e_max) & ~recharge,
-                           rw.missed_recharge, 0.0))
-        deadline = np.where(success & hard & in_window, rw.hard_deadline * kept, 0.0)
-        reward = (T - t) / T * (base + deadline)
-        reward = np.where(alive, reward, 0.0)
-
-        if success.any():
-            reward += self._cooperation(success, target_safe) * kept
-            eb, en = np.nonzero(success)
-            ef = target_safe[eb, en]
-            self.harvested[eb, ef] = True
-            self.harvested_at[eb, ef] = t
-            self._slot_harvested[eb, en, slot[eb, en]] = True
-            st = self.stats
-            np.add.at(st["flowers"], eb, 1)
-            np.add.at(st["hard_in_window"], eb, (hard & in_window)[eb, en])
-            np.add.at(st["orphans_harvested"], eb, self.adopted[eb, ef])
-            np.add.at(self.priority_harvested, (eb, self._priority_level[eb, ef]), 1)
-        self.stats["pollen"] += stored.sum(axis=1)
-        self.stats["pollen_lost"] += lost.sum(axis=1)
-        self.stats["invalid"] += invalid.sum(axis=1)
-        self.stats["late_harvests"] += late.sum(axis=1)
-        self.stats["reward"] += reward.sum(axis=1)
-        self.energy, self.load = energy, load
-
+        reward, invalid = np.empty((B, N)), np.empty((B, N), dtype=bool)
+        # a scenario past its horizon waits for the rest of the batch: its bees do not act
+        acted = self.alive & ~self.ended[:, None] if self._over else self.alive.copy()
+        kernels.act(act, self.steps, self.horizons, self.alive, self.energy, self.load,
+                    self.n_actions, self.task_ids, self._slot_t_min, self._slot_t_max,
+                    self._slot_hard, self._slot_harvested, self._slot_pollen, self._slot_reach,
+                    self._slot_gives, self._harvestable_now, self._cost, self._spend_above,
+                    *self._act_scalars,
+                    self._reward_terms, self._pay_lost_pollen, self._cooperation, self.bee_row,
+                    self.flower_row, self.priority, self.harvested, self.harvested_at,
+                    self.adopted, self._priority_level, self.priority_harvested, self._stats,
+                    reward, invalid)
         # 3. energy failures: none; the mask keeps every bee the energy to recharge
-        acted = alive.copy()
-
         self._pending = True
         return PendingStep(reward=reward, acted=acted, invalid=invalid)
 
@@ -363,52 +392,39 @@ class World:
         """
         if not self._pending:
             raise RuntimeError("end_step without begin_step")
-        B, N, T, t = self.B, self.N, self.horizon, self.t
+        if claims is not None:
+            claims = _as_claims(claims, (self.B, self.N, self.O))
+        return self._end_step(pending, claims, winners)
+
+    def _end_step(self, pending: PendingStep, claims: np.ndarray | None,
+                  winners: np.ndarray | None) -> StepResult:
+        B, N = self.B, self.N
         acted = pending.acted
         # 4. orphan claims ----------------------------------------------------
         adopted = np.zeros((B, N), dtype=np.int64)
-        if claims is not None and self.obs.orphan_mask.any():
-            claims = np.asarray(claims, dtype=np.float64)
-            if claims.shape != (B, N, self.O):
-                raise ValueError(f"claims have shape {claims.shape}, expected {(B, N, self.O)}")
+        if claims is not None and self._any_orphans:
             winners = resolve_claims(claims, *self.claim_context(),
                                      self.cfg.retask.adopt_threshold)
         if winners is not None:
-            adopted = self._adopt(np.asarray(winners, dtype=np.int64))
+            winners = np.asarray(winners, dtype=np.int64)
+            if self._over:  # nothing changes in a scenario past its horizon
+                winners = np.where(self.ended[:, None], NO_WINNER, winners)
+            adopted = self._adopt(winners)
         self._pending = False
 
         # 5. move, advance time; 6. scheduled failures ------------------------
-        self.bee_col = np.where(self.alive, (self.bee_col + 1) % self.grid, self.bee_col)
-        self.t = t + 1
-        if self.t < T:
-            self._fail(self.alive & (self.fail_step == self.t), CAUSE_STOCHASTIC)
-        failed = acted & ~self.alive
+        failed, ended = np.empty((B, N), dtype=bool), np.empty(B, dtype=bool)
+        news = kernels.advance(self.alive, self.bee_col, self.grid, self.steps, self.horizons,
+                               self.fail_step, self.owner, self.harvested, self.cause,
+                               self.failed_at, CAUSE_STOCHASTIC, self._stats, failed, ended)
+        self._any_orphans = self._any_orphans or bool(news & kernels.NEW_ORPHANS)
+        self._over = bool(news & kernels.ENDED)
 
         # 7. observe ----------------------------------------------------------
         self.obs = self._observe()
         return StepResult(reward=pending.reward, acted=acted, failed=failed,
-                          invalid=pending.invalid, adopted=adopted, done=self.t >= T)
-
-    def _cooperation(self, success: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """phi(b_i, f_j) * rho_j of eqs. 8-9 for each successful harvest; not time-decayed."""
-        co = self.cfg.reward.cooperation
-        eb, en = np.nonzero(success)
-        ef = target[eb, en]
-        frow, rho, brow = self.flower_row[eb, ef], self.priority[eb, ef], self.bee_row[eb, en]
-        # other active bees whose trajectory band covers f_j could take it
-        others = (self.alive[eb] & (np.abs(self.bee_row[eb] - frow[:, None]) <= 1)
-                  & (np.arange(self.N)[None, :] != en[:, None])).any(axis=1)
-        # alternatives A_bi: unharvested flowers within +-1 row of the bee's trajectory
-        alt = ~self.harvested[eb] & (np.abs(self.flower_row[eb] - brow[:, None]) <= 1)
-        alt[np.arange(len(ef)), ef] = False
-        has_alt = alt.any(axis=1)
-        min_rho = np.where(alt, self.priority[eb], np.inf).min(axis=1)
-        all_same = np.where(alt, self.priority[eb] == rho[:, None], True).all(axis=1)
-        phi = np.where(others, np.where(rho <= min_rho, co.low, 0.0),
-                       np.where(~has_alt, co.none, np.where(all_same, co.same, co.alt)))
-        out = np.zeros(success.shape)
-        out[eb, en] = phi * rho
-        return out
+                          invalid=pending.invalid, adopted=adopted,
+                          done=self._over and bool(ended.all()), ended=ended)
 
     def _adopt(self, winners: np.ndarray) -> np.ndarray:
         """Give each orphan slot with a winner to that bee; a full task set drops the claim."""
@@ -448,92 +464,62 @@ class World:
     # ------------------------------------------------------------------ observation
 
     def _observe(self) -> Observation:
-        B, N, T, t = self.B, self.N, self.horizon, self.t
-        b, bn = self._b, self._bn
-
-        # own task set
-        reach = self._slot_reach_at[b, bn, self.bee_col]                       # (B, N, K)
-        self._slot_reach = reach
-        harvested = self._slot_harvested
-        tasks = self._slot_static.copy()
-        tasks[..., _HARVESTED] = harvested
-        tasks[..., _URGENCY] = np.where(self._slot_filled,
-                                        urgency(self._slot_static[..., _T_MAX], t / T), 0.0)
-        tasks[..., _IN_REACH] = reach
-        open_ = reach & ~harvested
-        # "can pay" and "gives pollen": an action is allowed only if it changes the world as
-        # its name says and the bee has the energy for it (docs/rules.md, energy)
-        self._slot_gives = (self._slot_pollen * harvest.share(
-            t, self._slot_t_min, self._slot_t_max, self._slot_hard, self.cfg.flowers)) > 0
-        action_mask = self._action_mask()
-        dead = ~self.alive
-        if dead.any():
-            action_mask[dead] = 0
-            action_mask[dead, DO_NOTHING] = 1
-        # a harvest the bee should not pass up (the missed-harvest penalty of the next step)
-        self._harvestable_now = (open_ & harvest.not_to_pass_up(
-            t, self._slot_t_min, self._slot_t_max, self._slot_hard, self.cfg.flowers)).any(axis=2)
-
+        """Every bee's observation (the loops are kernels.observe and kernels.orphan_list)."""
+        obs = self._new_observation()
+        kernels.observe(self.steps, self.horizons, self.bee_col, self.bee_row, self.energy,
+                        self.load, self.alive, self._bee_scale, self._slot_filled,
+                        self._slot_static, self._slot_t_min, self._slot_t_max, self._slot_hard,
+                        self._slot_harvested, self._slot_pollen, self._slot_reach_at,
+                        self._cost, self._spend_above, *self._act_scalars[2:],
+                        self._act_scalars[1], self._mask_pays, obs.bee, obs.tasks,
+                        obs.action_mask, self._slot_reach, self._slot_gives,
+                        self._harvestable_now)
         # shared orphan list: the first O orphans by flower id, built only where there are any
-        orphan_ids, orphans, orphan_mask = self._orphan_list()
+        if self._any_orphans:
+            kernels.orphan_list(self.steps, self.horizons, self.harvested, self.owner,
+                                self.alive, self._flower_static, self.flower_row,
+                                self.flower_col, self.bee_row, self.bee_col, self.grid,
+                                obs.orphan_ids, obs.orphans, obs.orphan_mask)
+        return obs
 
-        bee = np.empty((B, N, len(BEE_FEATURES)))
-        bee[..., BeeFeature.X] = self.bee_col
-        bee[..., BeeFeature.Y] = self.bee_row
-        bee[..., BeeFeature.LOAD] = self.load
-        bee[..., BeeFeature.TERMINATED] = dead
-        bee[..., BeeFeature.ENERGY] = self.energy
-        bee[..., BeeFeature.TIME] = t
-        bee = (bee / self._bee_scale).astype(np.float32)  # divide in float64: exact rounding
-        return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
-                           orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,
-                           task_ids=self.task_ids.copy(), orphan_ids=orphan_ids)
+    def _new_observation(self) -> Observation:
+        """Fresh arrays for the next observation (no step writes into one it handed out):
+        the task set as it is now, an empty orphan list, the rest to be filled."""
+        B, N, K, O, F = self.B, self.N, self.K, self.O, len(FLOWER_FEATURES)
+        return Observation(bee=np.empty((B, N, len(BEE_FEATURES)), np.float32),
+                           tasks=np.empty((B, N, K, F), np.float32),
+                           task_mask=self._slot_filled.view(np.int8).copy(),
+                           orphans=np.zeros((B, N, O, F), np.float32),
+                           orphan_mask=np.zeros((B, N, O), dtype=np.int8),
+                           action_mask=np.empty((B, N, self.n_actions), np.int8),
+                           task_ids=self.task_ids.copy(),
+                           orphan_ids=np.full((B, O), -1, dtype=np.int64))
 
-    def _action_mask(self) -> np.ndarray:
-        """(B, N, A) int8: the actions the rules allow an active bee in the state as it is now
-        (the observation's mask, and the check of `begin_step`). "Can pay": an action other
-        than a recharge must leave the energy for a recharge; "gives": a harvest must give
-        pollen and an offload needs a load (docs/rules.md, energy)."""
-        pays = (self.energy - self._spend_above)[..., None] >= self._cost      # (B, N, 4)
-        mask = np.empty((self.B, self.N, self.n_actions), np.int8)
-        mask[..., DO_NOTHING] = pays[..., DO_NOTHING]
-        mask[..., GROOM_OFFLOAD] = pays[..., GROOM_OFFLOAD] & (self.load > 0)
-        mask[..., GROOM_RECHARGE] = 1
-        mask[..., HARVEST:] = (self._slot_reach & ~self._slot_harvested & self._slot_gives
-                               & pays[..., HARVEST:])
-        return mask
+    # ------------------------------------------------------------------ global state
 
-    def _orphan_list(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The shared orphan list: the first O orphans by flower id, per scenario, as each bee
-        sees it (in-reach is per bee). Built only in the scenarios that have orphans."""
-        B, N, O, T, t = self.B, self.N, self.O, self.horizon, self.t
-        orphan_ids = np.full((B, O), -1, dtype=np.int64)
-        orphans = np.zeros((B, N, O, len(FLOWER_FEATURES)), np.float32)
-        orphan_mask = np.zeros((B, N, O), dtype=np.int8)
-        if not self._any_orphans:
-            return orphan_ids, orphans, orphan_mask
-        flags = self.orphan_flags()
-        envs = np.flatnonzero(flags.any(axis=1))
-        sub = flags[envs]
-        rank = np.cumsum(sub, axis=1) - 1
-        lb, lj = np.nonzero(sub & (rank < O))
-        ids = np.full((envs.size, O), -1, dtype=np.int64)
-        ids[lb, rank[lb, lj]] = lj
-        filled = ids >= 0
-        safe = np.maximum(ids, 0)
-        eb = envs[:, None]
-        feats = self._flower_static[eb, safe]                                # (E, O, 9)
-        feats[..., _URGENCY] = urgency(feats[..., _T_MAX], t / T)
-        feats[~filled] = 0.0
-        sub_obs = np.repeat(feats[:, None], N, axis=1)                       # (E, N, O, 9)
-        sub_obs[..., _IN_REACH] = in_reach(
-            self.bee_row[envs][..., None], self.bee_col[envs][..., None],
-            self.flower_row[eb, safe][:, None], self.flower_col[eb, safe][:, None],
-            self.grid) & filled[:, None]
-        orphans[envs] = sub_obs
-        orphan_ids[envs] = ids
-        orphan_mask[envs] = filled[:, None]
-        return orphan_ids, orphans, orphan_mask
+    @property
+    def state_size(self) -> int:
+        """Length of `state()`: the bee features of every bee, then 10 per flower."""
+        return self.N * len(BEE_FEATURES) + self.M * (len(FLOWER_FEATURES) + 1)
+
+    def state(self) -> np.ndarray:
+        """(B, state_size) float32 in [0, 1]: the whole world, for a centralised critic.
+
+        Every bee's features (as its observation), then per flower its features with
+        harvested, urgency now, in reach of its owner, and a last column: 1 for an orphan.
+        """
+        B, M = self.B, self.M
+        flowers = np.empty((B, M, len(FLOWER_FEATURES) + 1), np.float32)
+        flowers[..., :-1] = self._flower_static
+        flowers[..., FlowerFeature.HARVESTED] = self.harvested
+        flowers[..., FlowerFeature.URGENCY] = urgency(self._flower_static[..., _T_MAX],
+                                                      (self.steps / self.horizons)[:, None])
+        b = self._b
+        flowers[..., FlowerFeature.IN_REACH] = in_reach(
+            self.bee_row[b, self.owner], self.bee_col[b, self.owner], self.flower_row,
+            self.flower_col, self.grid) & self.alive[b, self.owner]
+        flowers[..., -1] = self.orphan_flags()
+        return np.concatenate([self.obs.bee.reshape(B, -1), flowers.reshape(B, -1)], axis=1)
 
     # ------------------------------------------------------------------ score
 
@@ -564,20 +550,37 @@ class World:
             late_harvests=int(st["late_harvests"]),
             unreachable=int(s.unreachable().sum()),
             reward=float(st["reward"]),
-            steps=self.t,
+            steps=int(self.steps[index]),
         )
 
 
 def _as_actions(actions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Integer actions of the given shape; a value that is not a whole number becomes -1
-    (invalid, so it is done as DO_NOTHING) rather than an exception."""
+    (invalid, so it is done as DO_NOTHING) rather than an exception. Bools are refused: a
+    mask passed where actions belong is a bug, not a policy's bad choice."""
+    if actions is None:
+        raise TypeError(f"actions must be an array of shape {shape} of ints, got None")
     act = np.asarray(actions)
     if act.shape != shape:
         raise ValueError(f"actions have shape {act.shape}, expected {shape}")
     if act.dtype.kind in "iu":
-        return act.astype(np.int64)
-    if act.dtype.kind not in "bf":
+        return act.astype(np.int64, copy=False)
+    if act.dtype.kind == "b":
+        raise TypeError("actions are bools; actions are ints 0..A-1 (an action mask is not "
+                        "an action)")
+    if act.dtype.kind != "f":
         raise ValueError(f"actions must be numbers, got dtype {act.dtype}")
     vals = act.astype(np.float64)
     whole = np.isfinite(vals) & (vals == np.floor(vals)) & (np.abs(vals) < 2**62)
     return np.where(whole, vals, -1).astype(np.int64)
+
+
+def _as_claims(claims: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """Claim scores of the given shape, checked on every step, orphans or not."""
+    scores = np.asarray(claims)
+    if scores.shape != shape:
+        raise ValueError(f"claims have shape {scores.shape}, expected {shape} "
+                         f"(batch, bees, env.max_orphans)")
+    if scores.dtype.kind not in "iuf":
+        raise ValueError(f"claims must be real scores, got dtype {scores.dtype}")
+    return scores.astype(np.float64, copy=False)
