@@ -85,16 +85,39 @@ def _rate(count: float, seconds: float) -> int | None:
 
 # ---------------------------------------------------------------------- single env
 
-def bench_single_step_only(cfg, steps: int) -> dict[str, Any]:
-    """Only env.step is timed; actions from the mask beforehand; resets apart."""
+def _sample_from_mask(env, obs, rng, O):
+    """Each agent's action uniform over its mask (numpy, one agent at a time), and claims."""
+    return ({a: int(masked_random(rng, obs[a]["action_mask"])) for a in env.agents},
+            {a: rng.random(O) for a in env.agents})
+
+
+def _sample_with_spaces(env, obs, rng, O):
+    """Each agent's action from `env.action_space(a).sample(mask)`, as gymnasium offers."""
+    return ({a: env.action_space(a).sample(obs[a]["action_mask"]) for a in env.agents},
+            {a: rng.random(O) for a in env.agents})
+
+
+def _sample_all_at_once(env, obs, rng, O):
+    """Every live agent at once from the stacked masks, as a vectorised policy does."""
+    agents = env.agents
+    masks = np.stack([obs[a]["action_mask"] for a in agents])
+    return (dict(zip(agents, masked_random(rng, masks).tolist(), strict=True)),
+            dict(zip(agents, rng.random((len(agents), O)), strict=True)))
+
+
+def bench_single(cfg, steps: int, sample, *, whole_loop: bool, seed: int) -> dict[str, Any]:
+    """The PettingZoo env, one episode after another. `whole_loop`: the user's loop is timed
+    whole (sampling, step, resets); else only env.step, the resets reported apart."""
     env = BeeForagingEnv(cfg)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     O = cfg.env.max_orphans
+    for i, a in enumerate(env.possible_agents):
+        env.action_space(a).seed(i)
     obs, _ = env.reset(seed=0)
     elapsed, reset_s, done, episodes, live = 0.0, 0.0, 0, 0, 0
+    t_start = time.perf_counter()
     while done < steps:
-        actions = {a: int(masked_random(rng, obs[a]["action_mask"])) for a in env.agents}
-        claims = {a: rng.random(O) for a in env.agents}
+        actions, claims = sample(env, obs, rng, O)
         live += len(actions)
         t0 = time.perf_counter()
         obs, *_ = env.step(actions, claims)
@@ -105,61 +128,12 @@ def bench_single_step_only(cfg, steps: int) -> dict[str, Any]:
             t0 = time.perf_counter()
             obs, _ = env.reset(seed=episodes)
             reset_s += time.perf_counter() - t0
-    return _single_result(cfg, done, live, elapsed, episodes, reset_s, timed_resets=False)
-
-
-def bench_single_with_sampling(cfg, steps: int) -> dict[str, Any]:
-    """The user's loop timed whole: sample each agent's action from its mask, claims, step,
-    reset when the episode ends."""
-    env = BeeForagingEnv(cfg)
-    rng = np.random.default_rng(1)
-    O = cfg.env.max_orphans
-    for i, a in enumerate(env.possible_agents):
-        env.action_space(a).seed(i)
-    done, episodes, live, reset_s = 0, 0, 0, 0.0
-    obs, _ = env.reset(seed=0)
-    t_start = time.perf_counter()
-    while done < steps:
-        actions = {a: env.action_space(a).sample(obs[a]["action_mask"]) for a in env.agents}
-        claims = {a: rng.random(O) for a in env.agents}
-        live += len(actions)
-        obs, *_ = env.step(actions, claims)
-        done += 1
-        if not env.agents:
-            episodes += 1
-            t0 = time.perf_counter()
-            obs, _ = env.reset(seed=episodes)
-            reset_s += time.perf_counter() - t0
-    elapsed = time.perf_counter() - t_start
-    out = _single_result(cfg, done, live, elapsed, episodes, reset_s, timed_resets=True)
-    out["env_steps_per_s_excluding_resets"] = _rate(done, elapsed - reset_s)
+    if whole_loop:
+        elapsed = time.perf_counter() - t_start
+    out = _single_result(cfg, done, live, elapsed, episodes, reset_s, timed_resets=whole_loop)
+    if whole_loop:
+        out["env_steps_per_s_excluding_resets"] = _rate(done, elapsed - reset_s)
     return out
-
-
-def bench_single_with_numpy_sampling(cfg, steps: int) -> dict[str, Any]:
-    """The user's loop timed whole, sampling every live agent at once with numpy from the
-    stacked masks (what a vectorised policy does) instead of one `space.sample` each."""
-    env = BeeForagingEnv(cfg)
-    rng = np.random.default_rng(2)
-    O = cfg.env.max_orphans
-    done, episodes, live, reset_s = 0, 0, 0, 0.0
-    obs, _ = env.reset(seed=0)
-    t_start = time.perf_counter()
-    while done < steps:
-        agents = env.agents
-        masks = np.stack([obs[a]["action_mask"] for a in agents])
-        actions = dict(zip(agents, masked_random(rng, masks).tolist(), strict=True))
-        claims = dict(zip(agents, rng.random((len(agents), O)), strict=True))
-        live += len(actions)
-        obs, *_ = env.step(actions, claims)
-        done += 1
-        if not env.agents:
-            episodes += 1
-            t0 = time.perf_counter()
-            obs, _ = env.reset(seed=episodes)
-            reset_s += time.perf_counter() - t0
-    elapsed = time.perf_counter() - t_start
-    return _single_result(cfg, done, live, elapsed, episodes, reset_s, timed_resets=True)
 
 
 def _single_result(cfg, steps: int, live: int, elapsed: float, resets: int, reset_s: float,
@@ -381,9 +355,11 @@ def main() -> None:
     t_start = time.perf_counter()
     warm_up(cfg)
 
-    single = {"step_only": bench_single_step_only(cfg, steps),
-              "with_sampling": bench_single_with_sampling(cfg, steps),
-              "with_numpy_sampling": bench_single_with_numpy_sampling(cfg, steps)}
+    single = {
+        "step_only": bench_single(cfg, steps, _sample_from_mask, whole_loop=False, seed=0),
+        "with_sampling": bench_single(cfg, steps, _sample_with_spaces, whole_loop=True, seed=1),
+        "with_numpy_sampling": bench_single(cfg, steps, _sample_all_at_once, whole_loop=True,
+                                            seed=2)}
     batched = []
     for batch, (full, quick) in BATCHES.items():
         n = (quick if args.quick else full) * T

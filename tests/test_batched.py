@@ -197,3 +197,16 @@ def test_the_batched_env_refuses_misuse_before_it_steps(tiny_cfg, actions, claim
         vec.step(actions, claims)
     assert vec.world.t == 0 and vec.scores() == [before.score(0), before.score(1)]
     vec.step(np.zeros((2, 4), dtype=np.int64), np.zeros((2, 4, 12)))   # and it goes on
+
+
+@pytest.mark.parametrize("make", [
+    lambda over: VectorBeeEnv("default", over),
+    lambda over: BeeForagingEnv("default", over),
+])
+def test_both_envs_refuse_a_world_too_big_to_allocate_in_one_line(make):
+    """The env constructors read the config through the same bounds: a MemoryError traceback
+    before, a one-line ConfigError naming the key now, before anything is allocated."""
+    from bee_sim.schema import ConfigError
+    with pytest.raises(ConfigError, match="env.max_tasks") as err:
+        make(["env.max_tasks=100000"])
+    assert "\n" not in str(err.value)
