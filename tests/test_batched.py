@@ -207,6 +207,6 @@ def test_both_envs_refuse_a_world_too_big_to_allocate_in_one_line(make):
     """The env constructors read the config through the same bounds: a MemoryError traceback
     before, a one-line ConfigError naming the key now, before anything is allocated."""
     from bee_sim.schema import ConfigError
-    with pytest.raises(ConfigError, match="env.max_tasks") as err:
+    with pytest.raises(ConfigError, match=r"env\.max_tasks") as err:
         make(["env.max_tasks=100000"])
     assert "\n" not in str(err.value)
