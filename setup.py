@@ -14,6 +14,8 @@ PACKAGE = "bee_sim"
 ROS = ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "mcap", "mcap-ros2-support"]
 MILP = ["pulp", "highspy"]
 LEARNERS = ["torch"]
+ONNX = ["onnxruntime"]                    # a learned policy's ONNX export, acted without torch
+ONNX_EXPORT = [*LEARNERS, "onnx", *ONNX]  # python -m bee_agents.onnx_export
 STUDY = [*MILP, "scipy", "matplotlib"]
 
 setup(
@@ -25,7 +27,8 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
-        (f"share/{PACKAGE}/checkpoints", sorted(glob("checkpoints/*.pt"))),
+        (f"share/{PACKAGE}/checkpoints", sorted(glob("checkpoints/*.pt")
+                                               + glob("checkpoints/*.onnx"))),
         ("bin", ["scripts/ros2", "scripts/bee-sim"]),
     ],
     python_requires=">=3.11",
@@ -34,9 +37,11 @@ setup(
     extras_require={
         "ros": ROS,
         "learners": LEARNERS,
+        "onnx": ONNX,
+        "onnx-export": ONNX_EXPORT,
         "milp": MILP,
         "study": STUDY,
-        "all": [*ROS, *LEARNERS, *STUDY],
+        "all": [*ROS, *ONNX_EXPORT, *STUDY],
         "dev": ["pytest", "ruff", "mypy", "types-PyYAML"],
     },
     zip_safe=True,
@@ -49,6 +54,9 @@ setup(
         "bee_sim.policies": [
             "ddqn = bee_agents.policy:make_ddqn",
             "pg = bee_agents.policy:make_pg",
+            "ddqn-onnx = bee_agents.onnx_policy:make_ddqn_onnx",
+            "pg-onnx = bee_agents.onnx_policy:make_pg_onnx",
+            "hdrl = bee_agents.onnx_policy:make_hdrl",
         ],
         "console_scripts": [
             "bee-sim = bee_sim.cli:main",

@@ -16,7 +16,7 @@ from torch import nn
 
 from bee_retask.net import RetaskNet
 
-from . import ddqn, pg
+from . import ddqn, imitation, pg
 from .config import AgentConfig, LearnerConfig
 from .loop import Run
 
@@ -30,6 +30,7 @@ class Algorithm:
 REGISTRY: dict[str, Algorithm] = {
     "ddqn": Algorithm(agent=ddqn.DDQNAgent, train=ddqn.train),
     "pg": Algorithm(agent=pg.PGAgent, train=pg.train),
+    "hdrl": Algorithm(agent=pg.PGAgent, train=imitation.train),   # PG's network, imitation
 }
 
 

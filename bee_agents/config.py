@@ -3,8 +3,8 @@
 A `LearnerConfig` is the world a learner trains in (bee_sim.config.Config: default.yaml or a
 preset such as tiny.yaml) and the learners' own sections, read from config/learners.yaml:
 
-    ddqn, pg     one per learned algorithm (ALGOS); the keys both share (the encoder, the
-                 worker, the return and the learning signal) are declared once, in AgentConfig
+    ddqn, pg,    one per learned algorithm (ALGOS); the keys they share (the encoder, the
+    hdrl         worker, the return and the learning signal) are declared once, in AgentConfig
     training     how `bee-sim train` runs either (Table 5)
     retask_net   the retasking network (bee_retask.config)
 
@@ -39,9 +39,9 @@ from bee_sim.schema import (
     to_tree,
 )
 
-__all__ = ["ALGOS", "SEED_STRIDE", "AgentConfig", "ConfigError", "DDQNConfig", "LearnerConfig",
-           "PGConfig", "RetaskNetConfig", "TrainingConfig", "default_checkpoint", "from_record",
-           "learners_file", "load_learner_config"]
+__all__ = ["ALGOS", "SEED_STRIDE", "AgentConfig", "ConfigError", "DDQNConfig", "HDRLConfig",
+           "LearnerConfig", "PGConfig", "RetaskNetConfig", "TrainingConfig", "default_checkpoint",
+           "from_record", "learners_file", "load_learner_config"]
 
 # ---------------------------------------------------------------------------- schema
 
@@ -105,6 +105,22 @@ class PGConfig(AgentConfig):
     act: str = spec(choices=("sample", "mode"))
 
 
+@schema
+class HDRLConfig(AgentConfig):
+    """The default learned policy: PG's network, trained by imitation of a teacher (behaviour
+    cloning, then DAgger rounds on the learner's own states), acting by the modes."""
+    SECTION: ClassVar[str] = "hdrl"
+
+    lr: float = spec(0.0, 1.0, lo_open=True)
+    teacher: str = spec(choices=("greedy",))
+    rounds: int = spec(1, 1000)          # round 0 follows the teacher; later ones the learner
+    epochs: int = spec(1, 1000)          # passes over the aggregated data after each round
+    batch: int = spec(1, 10**6)
+    rollouts: int = spec(1, 10**6)       # batched rollouts (training.envs scenarios) a round
+    beta: float = spec(0.0, 1.0)         # after round 0: share of bee-steps the teacher acts
+    horizons: tuple[int, ...] = spec(1, 1000000)   # T of a round's rollouts, in turn
+
+
 # training episode e of `training.seed` s plays the scenario of seed s * SEED_STRIDE + e
 SEED_STRIDE = 1_000_003
 
@@ -133,7 +149,8 @@ class TrainingConfig:
 
 # The learned algorithms, by name: each has its section here, and its network and trainer in
 # bee_agents.algos.REGISTRY.
-ALGO_SECTIONS: dict[str, type[AgentConfig]] = {"ddqn": DDQNConfig, "pg": PGConfig}
+ALGO_SECTIONS: dict[str, type[AgentConfig]] = {"ddqn": DDQNConfig, "pg": PGConfig,
+                                               "hdrl": HDRLConfig}
 ALGOS: tuple[str, ...] = tuple(ALGO_SECTIONS)
 SECTIONS: dict[str, type] = {**ALGO_SECTIONS, "training": TrainingConfig,
                              "retask_net": RetaskNetConfig}
@@ -146,6 +163,7 @@ class LearnerConfig:
     world: Config
     ddqn: DDQNConfig
     pg: PGConfig
+    hdrl: HDRLConfig
     training: TrainingConfig
     retask_net: RetaskNetConfig
     source: str = field(default="<dict>", compare=False)   # the learners' file

@@ -68,3 +68,4 @@ def make_pg(cfg: Config, seed: int | None = 0,
             checkpoint: str | os.PathLike | None = None) -> LearnedPolicy:
     """The `pg` entry point of bee_sim.policies."""
     return make_learned("pg", cfg, seed, checkpoint)
+

@@ -139,7 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--policy", default="greedy",
                     help=f"{', '.join(policy_names())} (default greedy)")
     ep.add_argument("--checkpoint", default=None, metavar="PATH",
-                    help="weights of a learned policy (default checkpoints/<policy>.pt)")
+                    help="weights of a learned policy (default checkpoints/<policy>.pt, or "
+                         ".onnx for hdrl and the -onnx policies)")
     ep.add_argument("--render", default=None, metavar="OUT",
                     help="write an animated .gif of the episode (or a .png of its last step)")
     ep.add_argument("--render-every", type=int, default=1, metavar="K",

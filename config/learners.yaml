@@ -46,6 +46,27 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   time_scale: 1000
   harvest_range: 1
 
+hdrl:                      # the default learned policy: PG's network taught by imitation (docs/learners.md)
+  teacher: greedy          # whose actions the learner imitates
+  rounds: 2                # round 0 plays the teacher's actions; rounds 1.. play the learner's (DAgger)
+  rollouts: 3              # batched rollouts (training.envs scenarios each) played per round
+  horizons: [100, 200, 400] # T of a round's rollouts, in turn (hdrl's own; training.horizons is DDQN's and PG's)
+  beta: 0.0                # after round 0: the share of bee-steps where the teacher's action is played
+  epochs: 4                # passes over all the data gathered so far, after each round
+  batch: 512
+  lr: 1.0e-3
+  gamma: 0.99              # (unused by imitation; AgentConfig's)
+  reward_scale: 0.01       # (unused by imitation; AgentConfig's)
+  grad_clip: 1.0
+  embed_dim: 64
+  heads: 4
+  resource_goal_mask: true
+  distance_shaping: false
+  pos_freqs: 8
+  query_dim: 32
+  time_scale: 1000
+  harvest_range: 1
+
 training:                  # Table 5, and how we run it (docs/learners.md)
   episodes: 300            # single-scenario episodes (envs of them per batched rollout)
   seed: 0                  # scenario seeds seed*1000003 + episode index; also the torch seed

@@ -4,3 +4,6 @@ extends: learners.yaml
 
 training:
   horizons: [40]           # the tiny world's T
+
+hdrl:
+  horizons: [40]

@@ -54,6 +54,7 @@ TIERS: dict[str, tuple[str, ...]] = {
     "test_recording.py::test_replay_publishes_every_step_record": ("ros",),
     "test_recording.py::test_replay_stops_quietly_on_ctrl_c": ("ros",),
     "test_learners.py": ("torch",),
+    "test_hdrl.py": ("torch",),
     "test_learners_fastpath.py": ("torch",),
     "test_encoders.py": ("torch",),
     "test_retask_net.py": ("torch",),

@@ -60,6 +60,8 @@ LAZY_ALLOWED = {
     ("bee_sim.cli", "bee_sim.ros.recorded_run"),
     # torch is an optional extra: `bee-sim` loads the trainers only for `bee-sim train`
     ("bee_agents.cli", "bee_agents.train"),
+    # the ONNX-acted hdrl must not load torch; only a `.pt` checkpoint, named, acts with torch
+    ("bee_agents.onnx_policy", "bee_agents.policy"),
 }
 
 

@@ -37,7 +37,7 @@ from bee_sim.vector_env import VectorBeeEnv
 
 SMALL = ["ddqn.embed_dim=16", "ddqn.heads=2", "pg.embed_dim=16", "pg.heads=2",
          "retask_net.embed_dim=8", "retask_net.heads=2"]
-LEARNER_SECTIONS = ("ddqn", "pg", "training", "retask_net")
+LEARNER_SECTIONS = ("ddqn", "pg", "training", "retask_net")   # those of the first layout
 
 
 @pytest.fixture(scope="module")
@@ -89,14 +89,15 @@ def test_a_learners_file_error_names_the_file(tmp_path):
 
 def test_the_config_record_round_trips_and_reads_the_first_layout(cfg):
     assert from_record(cfg.to_dict()) == cfg
-    old = {**cfg.world.to_dict(), **cfg.learners_tree(),       # the one tree of version 1
+    first = {k: v for k, v in cfg.learners_tree().items() if k in LEARNER_SECTIONS}
+    old = {**cfg.world.to_dict(), **first,                      # the one tree of version 1
            "evaluation": {"horizons": [100], "scenarios": 1, "runs": 1, "seed": 0}}
     del old["pg"]["act"]                                         # before pg.act existed
     assert from_record(old) == cfg.replace(**{"pg.act": load_learner_config().pg.act})
 
 
 def test_every_learned_algorithm_has_its_section_and_its_network():
-    assert tuple(REGISTRY) == ALGOS == ("ddqn", "pg")
+    assert tuple(REGISTRY) == ALGOS == ("ddqn", "pg", "hdrl")
 
 
 def _wild(agent, seed):

@@ -56,6 +56,18 @@ def test_distributed_pg_draws_what_the_in_process_pg_draws(tmp_path):
     assert result["late_actions"] == 0
 
 
+def test_distributed_hdrl_acts_as_the_in_process_hdrl(tmp_path):
+    """10 agent processes with the shipped hdrl, acted by ONNX Runtime (no torch in them):
+    every bee's actions and the score are those of the in-process policy."""
+    result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", "hdrl",
+                          "--no-record", timeout=300)
+    cfg = load_config("default", ["env.horizon=40"])
+    expected = run_episode(cfg, make_policy("hdrl", cfg, 7), seed=7)
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+    assert result["late_actions"] == 0
+
+
 def test_tiny_run_adopts_orphans_through_the_retask_node(tmp_path):
     result, _ = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--no-record")
     assert result["score"]["orphans_adopted"] == in_process("tiny", 3).score.orphans_adopted > 0

@@ -113,9 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agent", description="One bee of the bee_sim service.")
     parser.add_argument("--bee", type=int, required=True, help="the bee this process plays")
     parser.add_argument("--policy", default=None,
-                        help="random, greedy, ddqn or pg (default: the policy the world names)")
+                        help="random, greedy, hdrl, ddqn, pg, ... (default: the policy the "
+                             "world names)")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
-                        help="weights of a learned policy (default checkpoints/<policy>.pt)")
+                        help="weights of a learned policy (default checkpoints/<policy>.pt, "
+                             "or .onnx for hdrl and the -onnx policies)")
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,

@@ -1,0 +1,393 @@
+"""Export a trained policy to ONNX, for agents that act without torch (bee_agents.onnx_policy).
+
+    python -m bee_agents.onnx_export checkpoints/ddqn.pt checkpoints/ddqn.onnx
+
+`export(checkpoint, out)` loads any checkpoint (load_checkpoint: DDQN or PG, version 1 or 2)
+and writes ONE ONNX file holding both networks of its deterministic acting, one graph:
+
+    inputs   bee           (A, 6) float32     the bees' features, A = B * N bees
+             tasks         (A, K, 9) float32  their task slots; K may be any size (see below)
+             task_mask     (A, K) bool
+             action_mask   (A, 3 + K) bool
+             goal_noise    (A, 4) float64     added to the masked goal scores before the argmax
+             action_noise  (A, 3 + K) float64 added to the masked worker scores
+             pairs         (P, 22) float32    retask pair features (bee_retask.features), P >= 0
+    outputs  actions       (A,) int64         argmax(action scores + action_noise)
+             goals         (A,) int64         argmax(goal scores + goal_noise)
+             p_adopt       (P,) float32       the retasking network's p_adopt
+
+With zero noise the graph is `agent.greedy(o)`: the coordinator's masked argmax, then the
+worker's masked argmax under that goal (DDQN's Q-values, PG's modes). With Gumbel noise
+-log(-log(u)) of bee_agents.sampling's counter-based uniforms it is PG's `pg.act: sample`
+(gumbel_max adds the noise to the masked logits in float64, as here). The worker computes every
+score block (the traced torch path skips the blocks the argmax cannot pick; the scores it
+computes are the same numbers).
+
+The slot axis K is dynamic. Nothing a bee computes for a filled slot depends on an empty one
+(task_mask False: zero features, never a key of the attention, never "another entity" of the
+distance statistics, never allowed by the action mask), so onnx_policy drops the empty slots
+before the call: the same actions for about K_filled / K of the work (harvest actions then
+index the filled slots, which onnx_policy maps back).
+
+Everything the policy needs to rebuild its inputs is in the model's metadata_props, under the
+key "bee_sim", as JSON (no sidecar file):
+
+    format, version   "bee_agents.onnx", 1
+    algo              the learned algorithm (bee_agents.config.ALGOS: ddqn, pg, ...)
+    act               "mode" or "sample": how LearnedPolicy acts it (pg's pg.act; others: mode)
+    world             the world config record the checkpoint was trained in (Config.to_dict())
+    retask_net        the retask_net section (its pair-feature settings: path_scale,
+                      unreachable_detour, urgent_above)
+    claims            the claim rule: the claim score is p_adopt on eligible pairs, 0 elsewhere,
+                      none without orphans; the world adopts above its retask.adopt_threshold
+                      (the trained world's value is kept as `adopt_threshold`, for reference)
+    inputs, outputs   the names above; sampling: bee_agents.sampling's stages and key
+    checkpoint        the source file's name, sha256 and meta
+
+Weights that float16 holds exactly (the checkpoints are saved as float16) are stored as float16
+and cast back to float32 when ONNX Runtime loads the model (constant folding): half the file,
+the same float32 weights.
+
+The graph is the networks' own modules (nn.Linear, MHA, the MLPs) with the acting glue
+rewritten where torch code would not export or would fix K: the in-place goal mask, the memoised
+off-diagonal and valid-set constants (hierarchy, encoders). `export` checks the rewritten torch
+module against `agent.greedy` bit for bit, and the ONNX file against it in ONNX Runtime, before
+it writes the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from bee_retask.features import DIM
+from bee_sim.core import HARVEST
+from bee_sim.core.features import BeeFeature as Bee
+from bee_sim.core.features import FlowerFeature as Fl
+from bee_sim.schema import to_tree
+
+from .config import ALGOS
+from .ddqn import DDQNAgent
+from .encoders import BEE_IDX, BEE_XY, FL_XY, Encoded, ObsTensors
+from .hierarchy import (
+    GOAL_NOTHING,
+    GOAL_OFFLOAD,
+    GOAL_RECHARGE,
+    N_GOALS,
+    masked,
+    valid_sets,
+)
+from .onnx_policy import FORMAT, INPUTS, META_KEY, OUTPUTS, VERSIONS
+from .pg import PGAgent
+from .policy import load_checkpoint
+from .sampling import GOAL_STAGE, WORKER_STAGE
+
+__all__ = ["FORMAT", "INPUTS", "META_KEY", "OUTPUTS", "VERSION", "ExportError", "export", "main"]
+
+VERSION = VERSIONS[-1]   # the file's names and version are the reader's (onnx_policy)
+OPSET = 17
+N_FIXED = HARVEST   # the fixed actions DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE come first
+
+
+class ExportError(ValueError):
+    """An export that cannot be done or does not reproduce torch, as one line."""
+
+
+# ---------------------------------------------------------------------------- the graph
+# The acting glue of encoders.TaskAwareEncoder, hierarchy.goal_mask / worker_mask, as torch
+# code that exports with dynamic A and K: the encoder's arithmetic op for op as the original
+# runs it; the masks (booleans, so exactly) without in-place writes or K-sized constants.
+
+def _off_diagonal(valid: torch.Tensor) -> torch.Tensor:
+    """(n, n) bool, False on the diagonal, for valid (A, n) of any n (encoders.off_diagonal)."""
+    i = torch.ones_like(valid[0], dtype=torch.int64).cumsum(0)
+    return i[:, None] != i[None, :]
+
+
+def _distance_stats(sp: nn.Module, xy: torch.Tensor, valid: torch.Tensor,
+                    d: torch.Tensor) -> torch.Tensor:
+    """encoders.SpatialEncoder.distance_stats."""
+    other = valid[..., None, :] & _off_diagonal(valid)
+    cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
+    has = other.any(-1)
+    dn = d / sp.grid
+    mean = (dn * other).sum(-1) / cnt
+    var = (((dn - mean[..., None]) ** 2) * other).sum(-1) / cnt
+    big = torch.finfo(xy.dtype).max
+    dmin = torch.where(other, dn, big).amin(-1)
+    dmax = torch.where(other, dn, -big).amax(-1)
+    near = ((d <= sp.harvest_range) & other).sum(-1) / cnt
+    stats = torch.stack([dmin, mean, dmax, var.sqrt(), near], dim=-1)
+    return torch.where(has[..., None], stats, torch.zeros_like(stats))
+
+
+def _spatial(sp: nn.Module, xy: torch.Tensor, valid: torch.Tensor,
+             d: torch.Tensor) -> torch.Tensor:
+    """encoders.SpatialEncoder.forward."""
+    h_pos = sp.pos(sp.position_encoding(xy))
+    h_dist = sp.dist(_distance_stats(sp, xy, valid, d))
+    alpha = torch.sigmoid(sp.gate(torch.cat([h_pos, h_dist], dim=-1)))
+    return alpha * h_pos + (1 - alpha) * h_dist
+
+
+def _encode(enc: nn.Module, o: ObsTensors) -> Encoded:
+    """encoders.TaskAwareEncoder.forward."""
+    g1 = enc.grid - 1
+    bee_xy = o.bee[:, BEE_XY] * g1
+    fl_xy = o.tasks[..., FL_XY] * g1
+    live = o.task_mask & (o.tasks[..., Fl.HARVESTED] < 0.5)
+    xy = torch.cat([bee_xy[:, None], fl_xy], dim=1)
+    valid = torch.cat([torch.ones_like(live[:, :1]), live], dim=1)
+    d = enc.spatial.pairwise_distance(xy)
+    s = _spatial(enc.spatial, xy, valid, d)
+    s_bee, s_fl = s[:, 0], s[:, 1:]
+    t_embed = enc.temporal(o.bee[:, Bee.TIME])
+    h_bee = enc.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
+    flowers = enc.task_mlp(o.tasks) + s_fl
+    h_tasks = enc.pool(flowers, o.task_mask)
+    z = enc.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))
+    return Encoded(z=z, h_bee=h_bee, flowers=flowers, dist=d[:, 0, 1:],
+                   in_reach=o.tasks[..., Fl.IN_REACH])
+
+
+class _Valid(nn.Module):
+    """A_valid(g) of eq. 14 in two parts that fit any K: the fixed actions (4, 3) and whether
+    the harvest actions are valid (4, 1)."""
+
+    def __init__(self):
+        super().__init__()
+        v = valid_sets(N_FIXED + 1)
+        self.register_buffer("fixed", v[:, :N_FIXED].clone(), persistent=False)
+        self.register_buffer("harvest", v[:, N_FIXED:].clone(), persistent=False)
+
+    def goal_mask(self, o: ObsTensors, resource_aware: bool) -> torch.Tensor:
+        """hierarchy.goal_mask, without its in-place writes."""
+        am = o.action_mask
+        fixed = (am[:, None, :N_FIXED] & self.fixed).any(-1)                  # (A, 4)
+        harvest = am[:, None, N_FIXED:].any(-1) & self.harvest[:, 0]          # (A, 4)
+        m = fixed | harvest
+        cols = [m[:, g] for g in range(N_GOALS)]
+        if resource_aware:
+            alive = o.bee[:, Bee.TERMINATED] < 0.5
+            cols[GOAL_OFFLOAD] = cols[GOAL_OFFLOAD] & (o.bee[:, Bee.LOAD] > 0) & alive
+            cols[GOAL_RECHARGE] = cols[GOAL_RECHARGE] & (o.bee[:, Bee.ENERGY] < 1) & alive
+        cols[GOAL_NOTHING] = torch.ones_like(cols[GOAL_NOTHING])
+        return torch.stack(cols, dim=1)
+
+    def worker_mask(self, o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
+        """hierarchy.worker_mask."""
+        am = o.action_mask
+        return torch.cat([am[:, :N_FIXED] & self.fixed[goal],
+                          am[:, N_FIXED:] & self.harvest[goal]], dim=1)
+
+
+class Acting(nn.Module):
+    """The exported graph (see the module's docstring) as a torch module."""
+
+    def __init__(self, algo: str, agent: nn.Module, retask: nn.Module):
+        super().__init__()
+        self.algo, self.agent, self.retask, self.valid = algo, agent, retask, _Valid()
+
+    def goal_scores(self, e: Encoded, o: ObsTensors) -> torch.Tensor:
+        """The coordinator's scores before its mask: DDQN's Q(s, g), PG's logits."""
+        if isinstance(self.agent, DDQNAgent):
+            return self.agent.goal_q(e, o)
+        if isinstance(self.agent, PGAgent):
+            return self.agent.goal_head(e.z)
+        raise ExportError(f"no ONNX export for a {type(self.agent).__name__} ({self.algo})")
+
+    def forward(self, bee, tasks, task_mask, action_mask, goal_noise, action_noise, pairs):
+        o = ObsTensors(bee, tasks, task_mask, action_mask)
+        e = _encode(self.agent.encoder, o)
+        g_scores = masked(self.goal_scores(e, o), self.valid.goal_mask(o, self.agent.resource_mask))
+        goals = (g_scores.double() + goal_noise).argmax(-1)
+        w = self.agent.worker(e, o, goals, (True, True))
+        w = masked(w, self.valid.worker_mask(o, goals))
+        actions = (w.double() + action_noise).argmax(-1)
+        return actions, goals, self.retask.p_adopt(pairs)
+
+
+# ---------------------------------------------------------------------------- checks
+
+def random_inputs(K: int, A: int, P: int, seed: int) -> tuple[torch.Tensor, ...]:
+    """Random acting inputs in the observation's ranges: ~half the slots filled, some
+    harvested, every action allowed at random (DO_NOTHING always), some bees failed."""
+    g = torch.Generator().manual_seed(seed)
+    bee = torch.rand(A, len(Bee), generator=g)
+    bee[:, Bee.TERMINATED] = (torch.rand(A, generator=g) < 0.2).float()
+    task_mask = torch.rand(A, K, generator=g) < 0.5
+    tasks = torch.rand(A, K, len(Fl), generator=g)
+    tasks[..., Fl.HARVESTED] = (torch.rand(A, K, generator=g) < 0.3).float()
+    tasks[..., Fl.IN_REACH] = (torch.rand(A, K, generator=g) < 0.5).float()
+    tasks = tasks * task_mask[..., None]
+    action_mask = torch.rand(A, N_FIXED + K, generator=g) < 0.6
+    action_mask[:, N_FIXED:] &= task_mask
+    action_mask[:, 0] = True
+    return (bee, tasks, task_mask, action_mask,
+            torch.zeros(A, N_GOALS, dtype=torch.float64),
+            torch.zeros(A, N_FIXED + K, dtype=torch.float64), torch.rand(P, DIM, generator=g))
+
+
+def _check_torch(acting: Acting, K: int) -> None:
+    """The rewritten module is agent.greedy and p_adopt, bit for bit."""
+    for seed, A in enumerate((1, 7, 64)):
+        x = random_inputs(K, A, 5, seed)
+        with torch.inference_mode():
+            actions, goals, p = acting(*x)
+            want_g, want_a = acting.agent.greedy(ObsTensors(*x[:4]))
+            want_p = acting.retask.p_adopt(x[-1])
+        if not (torch.equal(goals, want_g) and torch.equal(actions, want_a)
+                and torch.equal(p, want_p)):
+            raise ExportError("the export's acting module does not reproduce agent.greedy "
+                              "(bee_agents/onnx_export.py must follow the networks' code)")
+
+
+def _check_onnx(path: Path, acting: Acting, K: int) -> None:
+    """ONNX Runtime's actions and goals are torch's on random inputs of several A, with the
+    slot axis cut (as onnx_policy calls it) and without pairs; p_adopt within 1e-5. Float32
+    sums in another order may split a near-tie of random scores the other way: one choice of
+    the 164 may differ."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    bad = 0
+    for seed, (A, k, P) in enumerate(((1, K, 0), (5, K, 3), (64, K, 16), (9, K // 2, 1),
+                                      (3, 1, 0))):
+        x = random_inputs(k, A, P, 100 + seed)
+        with torch.inference_mode():
+            want = [t.numpy() for t in acting(*x)]
+        got = sess.run(list(OUTPUTS), {n: t.numpy() for n, t in zip(INPUTS, x, strict=True)})
+        bad += sum(int((g != w).sum()) for g, w in zip(got[:2], want[:2], strict=True))
+        if bad > 1 or not np.allclose(got[2], want[2], atol=1e-5, rtol=0):
+            raise ExportError(f"ONNX Runtime does not reproduce torch on random inputs "
+                              f"(A={A}, K={k}: {bad} choices differ)")
+
+
+# ---------------------------------------------------------------------------- the file
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def metadata(algo: str, cfg, meta: dict[str, Any], checkpoint: Path) -> dict[str, Any]:
+    """The "bee_sim" record of the model's metadata_props."""
+    act = cfg.pg.act if algo == "pg" else "mode"   # as LearnedPolicy: only PG samples
+    return {"format": FORMAT, "version": VERSION, "algo": algo, "act": act,
+            "world": cfg.world.to_dict(), "retask_net": to_tree(cfg.retask_net),
+            "claims": {"score": "p_adopt on eligible pairs, 0 elsewhere; none without orphans",
+                       "adopt_threshold": cfg.world.retask.adopt_threshold},
+            "inputs": list(INPUTS), "outputs": list(OUTPUTS),
+            "sampling": {"goal_stage": GOAL_STAGE, "worker_stage": WORKER_STAGE,
+                         "key": "bee_agents.sampling.uniforms(seed, row, step, stage, n)"},
+            "checkpoint": {"name": checkpoint.name, "sha256": _sha256(checkpoint),
+                           "meta": json.loads(json.dumps(meta, default=str))}}
+
+
+def _float16_initializers(model) -> int:
+    """Store every float32 initializer that float16 holds exactly as float16, cast back to
+    float32 by a Cast node (folded when the model is loaded). -> bytes saved."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    casts, saved = [], 0
+    for init in model.graph.initializer:
+        if init.data_type != TensorProto.FLOAT:
+            continue
+        w = numpy_helper.to_array(init)
+        if w.size < 64:
+            continue
+        with np.errstate(over="ignore"):
+            h = w.astype(np.float16)
+        if not np.array_equal(h.astype(np.float32), w):
+            continue
+        name = init.name
+        init.CopyFrom(numpy_helper.from_array(h, f"{name}__f16"))
+        casts.append(helper.make_node("Cast", [f"{name}__f16"], [name], to=TensorProto.FLOAT,
+                                      name=f"{name}__cast"))
+        saved += 2 * w.size
+    nodes = [*casts, *model.graph.node]
+    del model.graph.node[:]
+    model.graph.node.extend(nodes)
+    return saved
+
+
+def export(checkpoint: str | os.PathLike, out: str | os.PathLike, algo: str | None = None,
+           verify: bool = True) -> Path:
+    """Write the ONNX acting graph of `checkpoint` to `out` (see the module's docstring).
+    Raises CheckpointError for a bad checkpoint, ExportError where the export fails its
+    checks. -> the path written."""
+    import onnx
+
+    checkpoint, out = Path(checkpoint), Path(out)
+    got, cfg, agent, retask, meta = load_checkpoint(checkpoint, algo)
+    K = cfg.world.env.max_tasks
+    acting = Acting(got, agent, retask).eval()
+    if verify:
+        _check_torch(acting, K)
+    x = random_inputs(K, 3, 2, 0)
+    dims = {"bee": {0: "A"}, "tasks": {0: "A", 1: "K"}, "task_mask": {0: "A", 1: "K"},
+            "action_mask": {0: "A", 1: "n_actions"}, "goal_noise": {0: "A"},
+            "action_noise": {0: "A", 1: "n_actions"}, "pairs": {0: "P"},
+            "actions": {0: "A"}, "goals": {0: "A"}, "p_adopt": {0: "P"}}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    try:
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")
+            try:
+                torch.onnx.export(acting, x, str(tmp), dynamo=False, input_names=list(INPUTS),
+                                  output_names=list(OUTPUTS), dynamic_axes=dims,
+                                  opset_version=OPSET, do_constant_folding=True)
+            except Exception as exc:   # the exporter's errors, as one line
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise ExportError(f"checkpoint {checkpoint}: torch.onnx.export failed "
+                                  f"({first[:200]})") from exc
+        model = onnx.load(str(tmp))
+        _float16_initializers(model)
+        model.producer_name, model.doc_string = "bee_agents.onnx_export", (
+            f"bee_sim {got} policy from {checkpoint.name}: see bee_agents/onnx_export.py")
+        entry = model.metadata_props.add()
+        entry.key, entry.value = META_KEY, json.dumps(metadata(got, cfg, meta, checkpoint))
+        onnx.checker.check_model(model)
+        onnx.save(model, str(tmp))
+        if verify:
+            _check_onnx(tmp, acting, K)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bee_agents.onnx_export",
+                                 description="Export a trained policy (checkpoint) to ONNX, "
+                                             "for bee_agents.onnx_policy.")
+    ap.add_argument("checkpoint", help="the checkpoint (.pt) of a learned policy")
+    ap.add_argument("out", help="the ONNX file to write (e.g. checkpoints/ddqn.onnx)")
+    ap.add_argument("--algo", choices=ALGOS, default=None,
+                    help="require the checkpoint to hold this algorithm")
+    args = ap.parse_args(argv)
+    try:
+        path = export(args.checkpoint, args.out, args.algo)
+    except (ValueError, OSError) as exc:   # CheckpointError, ExportError, ConfigError, I/O
+        print(f"onnx_export: error: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""The ONNX policies (bee_agents.onnx_export, bee_agents.onnx_policy) act as the torch ones.
+
+The committed checkpoints are exported to a temporary folder; on the observations of whole
+episodes of the default world (failures make orphans, so claims are scored), the ONNX policy
+chooses every bee's action as LearnedPolicy does (DDQN, PG by its modes, PG sampling with the
+counter-based noise), batched and one bee at a time, with the same claim scores (1e-6) and the
+same claims above the adopt threshold. Acting with an exported file imports no torch.
+
+Tests marked `torch` export (or import bee_agents' torch modules); the others need only
+onnxruntime (and onnx, to write a foreign model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("onnxruntime")
+
+from bee_agents.config import default_checkpoint
+from bee_agents.onnx_policy import (
+    OnnxPolicyError,
+    default_onnx,
+    make_ddqn_onnx,
+    make_onnx,
+    make_pg_onnx,
+    read_record,
+)
+from bee_sim.config import load_config
+from bee_sim.core import World, generate
+
+SEEDS = (101, 102, 103)   # three held-out-style scenarios, played together (B = 3)
+EVERY = 8                 # one-bee slices are checked on every EVERY-th step
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """The committed checkpoints, exported: {"ddqn": path, "pg": path}."""
+    pytest.importorskip("torch")
+    from bee_agents.onnx_export import export
+
+    out = tmp_path_factory.mktemp("onnx")
+    return {algo: export(default_checkpoint(algo), out / f"{algo}.onnx") for algo in ("ddqn", "pg")}
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    torch = pytest.importorskip("torch")
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _torch_policy(algo: str, act: str, cfg, seed: int):
+    """LearnedPolicy of the committed checkpoint, acting by `act` (PG: mode or sample)."""
+    from bee_agents.acting import LearnedPolicy
+    from bee_agents.policy import load_checkpoint
+
+    got, trained, agent, retask, _ = load_checkpoint(default_checkpoint(algo), algo)
+    lc = dataclasses.replace(trained, world=cfg, pg=dataclasses.replace(trained.pg, act=act))
+    policy = LearnedPolicy(lc, got, agent, retask, traced=True)
+    policy.reset(seed)
+    assert policy.sampled == (act == "sample")
+    return policy
+
+
+def _slice(obs, b: int, i: int):
+    return type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
+                        for k, v in vars(obs).items()})
+
+
+def _same(got, want, threshold: float, where: str) -> None:
+    (a, c), (a_ref, c_ref) = got, want
+    assert a.dtype == np.int64 and a.shape == a_ref.shape, where
+    np.testing.assert_array_equal(a, a_ref, err_msg=f"{where}: actions")
+    assert (c is None) == (c_ref is None), where
+    if c is not None:
+        assert c.shape == c_ref.shape and c.dtype == c_ref.dtype, where
+        np.testing.assert_allclose(c, c_ref, rtol=0, atol=1e-6, err_msg=f"{where}: claims")
+        np.testing.assert_array_equal(c > threshold, c_ref > threshold,
+                                      err_msg=f"{where}: claims above the threshold")
+
+
+@pytest.mark.torch
+@pytest.mark.parametrize(("algo", "act"), [("ddqn", "mode"), ("pg", "mode"), ("pg", "sample")])
+def test_onnx_acts_as_torch_on_recorded_episodes(cfg, exported, one_thread, algo, act):
+    """Whole episodes played by the torch policy: at every step the ONNX policy's actions
+    and claims on the same observation, batched (3 x 10 bees) and one bee at a time."""
+    seed = 7
+    ref = _torch_policy(algo, act, cfg, seed)
+    onnx = make_onnx(cfg, seed, exported[algo], algo=algo, act=act)
+    th = cfg.retask.adopt_threshold
+    world = World(cfg, [generate(cfg, s) for s in SEEDS])
+    scored = adopted = slices = 0
+    while world.t < world.horizon:
+        obs, t = world.obs, world.t
+        want = ref.act(obs)
+        _same(onnx.act(obs), want, th, f"{algo}/{act} t={t}")
+        claims = want[1]
+        if claims is not None:
+            scored += int((claims > 0).sum())
+            adopted += int((claims > th).sum())
+        if t % EVERY == 0 or (claims is not None and t % 2 == 0):
+            for b in range(world.B):
+                for i in range(world.N):
+                    one = _slice(obs, b, i)
+                    _same(onnx.act(one), ref.act(one), th, f"{algo}/{act} t={t} bee {b},{i}")
+                    slices += 1
+        world.step(*want)
+    # the episodes exercised the claims: eligible pairs were scored, some above the threshold
+    assert scored > 50 and adopted > 0, (scored, adopted)
+    assert slices > 1000
+
+
+@pytest.mark.torch
+def test_acting_with_onnx_imports_no_torch(exported):
+    code = ("import sys; import bee_agents, bee_agents.onnx_policy as op; "
+            "from bee_sim.config import load_config; "
+            "from bee_sim.core.world import Observation; import numpy as np; "
+            "cfg = load_config(); K, O = cfg.env.max_tasks, cfg.env.max_orphans; "
+            "z = lambda *s, t=np.float32: np.zeros(s, t); "
+            "obs = Observation(bee=z(1, 1, 6), tasks=z(1, 1, K, 9), "
+            "task_mask=z(1, 1, K, t=np.int8), "
+            "orphans=z(1, 1, O, 9), orphan_mask=np.ones((1, 1, O), np.int8), "
+            "action_mask=np.ones((1, 1, 3 + K), np.int8), task_ids=z(1, 1, K, t=np.int64), "
+            "orphan_ids=z(1, O, t=np.int64)); "
+            f"p = op.make_onnx(cfg, 0, {str(exported['pg'])!r}); a, c = p.act(obs); "
+            "assert a.shape == (1, 1) and c.shape == (1, 1, O); "
+            "print(','.join(m for m in ('torch', 'numba') if m in sys.modules) or 'none')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "none"
+
+
+@pytest.mark.torch
+def test_the_file_records_what_the_policy_needs(cfg, exported):
+    import onnxruntime as ort
+
+    from bee_agents.policy import load_checkpoint
+
+    for algo, path in exported.items():
+        _, trained, *_ = load_checkpoint(default_checkpoint(algo), algo)
+        rec = read_record(ort.InferenceSession(str(path)), path)
+        assert rec["algo"] == algo and rec["version"] == 1
+        assert rec["act"] == (trained.pg.act if algo == "pg" else "mode")
+        assert rec["world"] == json.loads(json.dumps(trained.world.to_dict()))
+        assert rec["retask_net"]["path_scale"] == trained.retask_net.path_scale
+        assert rec["claims"]["adopt_threshold"] == trained.world.retask.adopt_threshold
+        policy = make_onnx(cfg, 0, path)
+        assert policy.name == f"{algo}-onnx" and policy.sampled == (rec["act"] == "sample")
+        assert path.stat().st_size < 2 * default_checkpoint(algo).stat().st_size
+
+
+@pytest.mark.torch
+def test_a_file_for_another_algo_or_world_is_a_clear_error(cfg, tiny_cfg, exported):
+    with pytest.raises(OnnxPolicyError, match="holds a pg policy, not ddqn"):
+        make_ddqn_onnx(cfg, 0, exported["pg"])
+    with pytest.raises(OnnxPolicyError,
+                       match=r"trained with env\.grid=12, this run has env\.grid=6"):
+        make_pg_onnx(tiny_cfg, 0, exported["pg"])
+
+
+@pytest.mark.torch
+def test_export_cli(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, "-m", "bee_agents.onnx_export", *a],
+                                    capture_output=True, text=True, timeout=300, check=False)
+    out = run(str(tmp_path / "nope.pt"), str(tmp_path / "x.onnx"))
+    assert out.returncode == 1 and len(out.stderr.strip().splitlines()) == 1
+    assert "nope.pt: not found" in out.stderr
+    out = run(str(default_checkpoint("pg")), str(tmp_path / "pg.onnx"), "--algo", "ddqn")
+    assert out.returncode == 1 and "holds a pg policy, not ddqn" in out.stderr
+    assert not (tmp_path / "pg.onnx").exists()
+
+
+# ---------------------------------------------------------------------------- no torch
+
+def test_a_missing_onnx_file_is_a_clear_error(cfg, tmp_path):
+    missing = tmp_path / "ddqn.onnx"
+    with pytest.raises(OnnxPolicyError, match=r"ddqn\.onnx: not found \(export one with "
+                                              r"`python -m bee_agents.onnx_export"):
+        make_ddqn_onnx(cfg, 0, missing)
+    with pytest.raises(OnnxPolicyError, match=r"name the \.onnx file"):
+        make_onnx(cfg, 0)
+    assert default_onnx("pg").name == "pg.onnx"
+
+
+def test_a_foreign_file_is_a_clear_error(cfg, tmp_path):
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not a model")
+    with pytest.raises(OnnxPolicyError, match=r"junk\.onnx: unreadable"):
+        make_pg_onnx(cfg, 0, junk)
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g", [x], [y])
+    foreign = tmp_path / "foreign.onnx"
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)],
+                                ir_version=8), str(foreign))
+    with pytest.raises(OnnxPolicyError, match=r"foreign\.onnx: not a bee_agents export"):
+        make_pg_onnx(cfg, 0, foreign)
+
+
+def test_entry_points_once_installed(cfg, tmp_path):
+    """ddqn-onnx and pg-onnx are bee_sim.policies entry points (setup.py); an install made
+    before they were added does not list them."""
+    from bee_sim.policies import make_policy, policy_names
+
+    if "pg-onnx" not in policy_names():
+        pytest.skip("reinstall (colcon build or pip install -e .) to register ddqn-onnx, pg-onnx")
+    with pytest.raises(OnnxPolicyError, match="not found"):
+        make_policy("pg-onnx", cfg, checkpoint=str(tmp_path / "none.onnx"))
