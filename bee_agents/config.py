@@ -112,7 +112,8 @@ class HDRLConfig(AgentConfig):
     SECTION: ClassVar[str] = "hdrl"
 
     lr: float = spec(0.0, 1.0, lo_open=True)
-    teacher: str = spec(choices=("greedy",))
+    teacher: str = spec(choices=("greedy", "rollout"))
+    lookahead: int = spec(1, 100000)     # the rollout teacher's steps per tried action
     rounds: int = spec(1, 1000)          # round 0 follows the teacher; later ones the learner
     epochs: int = spec(1, 1000)          # passes over the aggregated data after each round
     batch: int = spec(1, 10**6)

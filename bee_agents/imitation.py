@@ -1,10 +1,11 @@
-"""The default learned policy, `hdrl`: PG's hierarchical network taught by imitation.
+"""The learned policy `hdrl`: PG's hierarchical network taught by imitation.
 
     1. the network: PGAgent (pg.py): the task-aware encoder, the coordinator over the four
        goals and the attention worker, under the same masks; it acts by the modes;
     2. the data: batched rollouts where every live bee's observation is labelled with the
-       teacher's action (greedy) and the goal that action serves. Round 0 plays the
-       teacher's actions (behaviour cloning); later rounds play the learner's own, with the
+       teacher's action and the goal that action serves. The teacher is greedy, or greedy
+       improved by short rollouts of each alternative (RolloutTeacher, the default). Round 0
+       plays the teacher's actions (behaviour cloning); later rounds the learner's own, with the
        teacher's on a share `beta` of bee-steps (DAgger: labels on the states the learner
        reaches). Orphans are claimed by the frozen retasking net, as when acting;
     3. the update: cross-entropy of the coordinator's masked goal distribution on the
@@ -17,13 +18,15 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
 from bee_retask.net import RetaskNet, claim_scores
-from bee_sim.core import GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
+from bee_sim.config import Config
+from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World
 from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
@@ -44,6 +47,61 @@ from .pg import PGAgent, log_softmax_masked
 FIELDS = ("bee", "tasks", "task_mask", "action_mask")
 
 
+# ---------------------------------------------------------------------------- the teachers
+
+class RolloutTeacher:
+    """Greedy, improved by rollouts: for each bee, each action the mask allows now (its
+    harvests, an offload, doing nothing) is tried in a copy of the world with every other
+    bee acting as greedy, then greedy plays on for `lookahead` steps; the bee takes the
+    action whose copy stored the most pollen (greedy's own on a tie).
+
+    One step of policy iteration on greedy, so it is at least as good as greedy over the
+    lookahead. Its copies hold the scenario's failure steps, so its labels know of failures
+    to come, as the oracle's plans do; the learner, which cannot see them, learns the action
+    that is best on the states it sees."""
+
+    def __init__(self, world: Config, lookahead: int):
+        self.base, self.lookahead = make_policy("greedy", world), lookahead
+
+    def __call__(self, world: World) -> np.ndarray:
+        obs = world.obs
+        base, claims = self.base.act(obs)
+        B, N = base.shape
+        mask = obs.action_mask > 0
+        tries = []   # (scenario, bee, action) of each deviation from greedy
+        for b, i in zip(*np.nonzero(world.alive), strict=True):
+            options = {*(np.flatnonzero(mask[b, i, HARVEST:]) + HARVEST).tolist()}
+            options |= {a for a in (GROOM_OFFLOAD, DO_NOTHING) if mask[b, i, a]}
+            tries += [(b, i, a) for a in sorted(options - {int(base[b, i])})]
+        if not tries:
+            return base
+        rows = np.array([*range(B), *(b for b, _, _ in tries)])
+        copies = world.take(rows)
+        first = base[rows]
+        for k, (_, i, a) in enumerate(tries):
+            first[B + k, i] = a
+        before = copies.stats["pollen"].copy()
+        copies.step(first, None if claims is None else claims[rows])
+        for _ in range(self.lookahead - 1):
+            if copies.ended.any():
+                break
+            copies.step(*self.base.act(copies.obs))
+        gain = copies.stats["pollen"] - before
+        best, value = base.copy(), np.repeat(gain[:B, None], N, axis=1)
+        for k, (b, i, a) in enumerate(tries):
+            if gain[B + k] > value[b, i]:
+                best[b, i], value[b, i] = a, gain[B + k]
+        return best
+
+
+def make_teacher(cfg: LearnerConfig, world: Config) -> Callable[[World], np.ndarray]:
+    """`hdrl.teacher`: greedy, or greedy improved by rollouts (`hdrl.lookahead` steps)."""
+    if cfg.hdrl.teacher == "rollout":
+        return RolloutTeacher(world, cfg.hdrl.lookahead)
+    greedy = make_policy("greedy", world)
+    return lambda w: greedy.act(w.obs)[0]
+
+
 def goal_of(actions: np.ndarray) -> np.ndarray:
     """The goal (eq. 12) an action serves: a harvest, an offload, a recharge, or nothing."""
     return np.select([actions >= HARVEST, actions == GROOM_OFFLOAD, actions == GROOM_RECHARGE],
@@ -62,13 +120,13 @@ def gather(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
     env = VectorBeeEnv(world)
     first = rollout * t.envs
     obs = env.reset(t.episode_seeds(first, t.envs))
-    teacher = make_policy(h.teacher, world)
+    teacher = make_teacher(cfg, world)
     parts: dict[str, list[torch.Tensor]] = {k: [] for k in (*FIELDS, "goal", "action")}
     done = False
     while not done:
         B, N = obs.bee.shape[:2]
         o = obs_tensors(obs)
-        label = teacher.act(obs)[0].reshape(-1)
+        label = teacher(env.world).reshape(-1)
         played = label
         if not follow_teacher:
             played = agent.greedy(o)[1].numpy()

@@ -47,7 +47,8 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   harvest_range: 1
 
 hdrl:                      # the default learned policy: PG's network taught by imitation (docs/learners.md)
-  teacher: greedy          # whose actions the learner imitates
+  teacher: rollout         # whose actions the learner imitates: greedy, or greedy improved by rollouts of each allowed action
+  lookahead: 30            # the rollout teacher plays greedy this many steps after each tried action
   rounds: 2                # round 0 plays the teacher's actions; rounds 1.. play the learner's (DAgger)
   rollouts: 3              # batched rollouts (training.envs scenarios each) played per round
   horizons: [100, 200, 400] # T of a round's rollouts, in turn (hdrl's own; training.horizons is DDQN's and PG's)

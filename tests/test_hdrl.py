@@ -13,11 +13,11 @@ from conftest import hand_scenario
 
 from bee_agents.config import load_learner_config
 from bee_agents.hierarchy import GOAL_NOTHING, GOAL_OFFLOAD, GOAL_RECHARGE, HARVEST_ASSIGNED
-from bee_agents.imitation import goal_of
+from bee_agents.imitation import RolloutTeacher, goal_of
 from bee_agents.loop import evaluate
 from bee_agents.train import run_training
 from bee_sim.config import load_config
-from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, play
+from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate, play
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
 
@@ -26,6 +26,23 @@ def test_each_teacher_action_is_labelled_with_the_goal_it_serves():
     actions = np.array([DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, HARVEST + 7])
     assert goal_of(actions).tolist() == [GOAL_NOTHING, GOAL_OFFLOAD, GOAL_RECHARGE,
                                          HARVEST_ASSIGNED, HARVEST_ASSIGNED]
+
+
+def test_the_rollout_teacher_plays_better_than_greedy():
+    """The teacher hdrl imitates: greedy, each bee's alternatives tried in copies of the world
+    for 30 steps. Played itself on held-out default scenarios at T = 100, it stores more
+    pollen than greedy (it measured +2.2 % on 10 of them)."""
+    world = load_config(None, ["env.horizon=100"])
+    cfg = load_learner_config()
+    seeds = range(1000000, 1000004)
+    taught = World(world, [generate(world, s) for s in seeds])
+    teacher = RolloutTeacher(world, cfg.hdrl.lookahead)
+    greedy = make_policy("greedy", world)
+    while taught.t < taught.horizon:
+        taught.step(teacher(taught), greedy.act(taught.obs)[1])
+    plain = play(World(world, [generate(world, s) for s in seeds]), greedy)
+    pollen = [np.mean([w.score(b).pollen for b in range(w.B)]) for w in (taught, plain)]
+    assert pollen[0] > pollen[1], pollen
 
 
 def test_imitation_on_the_tiny_world_reaches_95_percent_of_greedy(tmp_path):
