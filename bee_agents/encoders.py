@@ -120,14 +120,16 @@ class SpatialEncoder(nn.Module):
                                 xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
 
     def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor,
-                       d: torch.Tensor | None = None) -> torch.Tensor:
+                       d: torch.Tensor | None = None,
+                       off: torch.Tensor | None = None) -> torch.Tensor:
         """Five statistics of each entity's distances to the other valid entities:
         min, mean, max, std (normalised by g) and the fraction within harvest range.
-        `d` is pairwise_distance(xy) where the caller has it already."""
+        `d` is pairwise_distance(xy) where the caller has it already; `off` the (n, n)
+        off-diagonal mask (the ONNX export builds its own, of any n)."""
         if d is None:
             d = self.pairwise_distance(xy)
         n = xy.shape[-2]
-        other = valid[..., None, :] & off_diagonal(n, xy.device)
+        other = valid[..., None, :] & (off_diagonal(n, xy.device) if off is None else off)
         cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
         has = other.any(-1)
         dn = d / self.grid

@@ -114,28 +114,11 @@ def _off_diagonal(valid: torch.Tensor) -> torch.Tensor:
     return i[:, None] != i[None, :]
 
 
-def _distance_stats(sp: nn.Module, xy: torch.Tensor, valid: torch.Tensor,
-                    d: torch.Tensor) -> torch.Tensor:
-    """encoders.SpatialEncoder.distance_stats."""
-    other = valid[..., None, :] & _off_diagonal(valid)
-    cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
-    has = other.any(-1)
-    dn = d / sp.grid
-    mean = (dn * other).sum(-1) / cnt
-    var = (((dn - mean[..., None]) ** 2) * other).sum(-1) / cnt
-    big = torch.finfo(xy.dtype).max
-    dmin = torch.where(other, dn, big).amin(-1)
-    dmax = torch.where(other, dn, -big).amax(-1)
-    near = ((d <= sp.harvest_range) & other).sum(-1) / cnt
-    stats = torch.stack([dmin, mean, dmax, var.sqrt(), near], dim=-1)
-    return torch.where(has[..., None], stats, torch.zeros_like(stats))
-
-
 def _spatial(sp: nn.Module, xy: torch.Tensor, valid: torch.Tensor,
              d: torch.Tensor) -> torch.Tensor:
     """encoders.SpatialEncoder.forward."""
     h_pos = sp.pos(sp.position_encoding(xy))
-    h_dist = sp.dist(_distance_stats(sp, xy, valid, d))
+    h_dist = sp.dist(sp.distance_stats(xy, valid, d, off=_off_diagonal(valid)))
     alpha = torch.sigmoid(sp.gate(torch.cat([h_pos, h_dist], dim=-1)))
     return alpha * h_pos + (1 - alpha) * h_dist
 
