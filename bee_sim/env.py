@@ -36,13 +36,8 @@ from .core import (
     n_actions,
 )
 from .core.score import Score
+from .core.world import state_size
 from .render import draw
-
-# World.state's layout: every bee's BEE_FEATURES, then per flower its FLOWER_FEATURES and
-# one more (1 for an orphan); state_space is computed from these without a world
-STATE_BEE_FEATURES = len(BEE_FEATURES)
-STATE_FLOWER_FEATURES = len(FLOWER_FEATURES) + 1
-
 
 # step's fast paths: the action types that convert to int64 as one array, claims' dtypes
 _INT_TYPES = frozenset({int, np.int64, np.int32, np.int16, np.int8, np.uint32, np.uint16,
@@ -290,8 +285,7 @@ class BeeForagingEnv(ParallelEnv):
 
     def _why_not_live(self, agent: str) -> str:
         w, i = self.world, self._index[agent]
-        failed_at = getattr(w, "failed_at", None)
-        at = -1 if failed_at is None else int(failed_at[0, i])
+        at = int(w.failed_at[0, i])
         if at < 0:
             return f"{agent} is not live (it is not in env.agents)"
         return f"{agent} is not live (it failed at step {at}, {CAUSES[w.cause[0, i]]})"
@@ -314,7 +308,7 @@ class BeeForagingEnv(ParallelEnv):
         6 features, then 10 per flower (World.state's layout)."""
         if self._state_space is None:
             e = self.cfg.env
-            size = e.bees * STATE_BEE_FEATURES + e.flowers * STATE_FLOWER_FEATURES
+            size = state_size(e.bees, e.flowers)
             self._state_space = spaces.Box(0.0, 1.0, (size,), np.float32)
         return self._state_space
 

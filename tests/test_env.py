@@ -88,12 +88,6 @@ def test_reset_on_a_given_scenario_and_the_task_ids(tiny_cfg):
 
 # ------------------------------------------------------------------ the centralised state
 
-def needs_world_state() -> None:
-    from bee_sim.core import World
-    if not (hasattr(World, "state") and hasattr(World, "state_size")):
-        pytest.skip("World.state() / World.state_size are not in bee_sim/core/world.py yet")
-
-
 def test_the_state_space_comes_from_the_config_without_a_world(tiny_cfg):
     env = bee_sim.parallel_env(config=tiny_cfg)
     space = env.state_space
@@ -108,7 +102,6 @@ def test_the_state_space_comes_from_the_config_without_a_world(tiny_cfg):
 
 @pytest.mark.parametrize("preset", ["tiny", "default"])
 def test_the_state_lies_in_its_space_and_follows_the_world(preset):
-    needs_world_state()
     env = bee_sim.parallel_env(config=preset)
     rng = np.random.default_rng(1)
     obs, _ = env.reset(seed=4)
@@ -128,7 +121,6 @@ def test_the_state_lies_in_its_space_and_follows_the_world(preset):
 
 
 def test_the_state_is_the_same_for_the_same_seed_and_actions(tiny_cfg):
-    needs_world_state()
     envs = [bee_sim.parallel_env(config=tiny_cfg) for _ in range(2)]
     for env in envs:
         env.reset(seed=7)

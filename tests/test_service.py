@@ -44,25 +44,15 @@ def test_distributed_greedy_equals_in_process(tmp_path, preset, seed):
     assert expected.score.orphans_adopted > 0 or preset == "default"  # retask was exercised
 
 
-def test_distributed_pg_draws_what_the_in_process_pg_draws(tmp_path):
-    """10 torch agent processes with the shipped PG checkpoint: a PG samples its actions,
-    and a bee in its own process draws exactly what the in-process policy draws for it."""
-    result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", "pg",
+@pytest.mark.parametrize("policy", ["pg", "hdrl"])
+def test_distributed_learned_policy_acts_as_in_process(tmp_path, policy):
+    """10 agent processes with a shipped learned policy: pg in torch (it samples, and a bee
+    in its own process draws exactly what the in-process policy draws for it), hdrl in ONNX
+    Runtime (no torch). Every bee's actions and the score are the in-process policy's."""
+    result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", policy,
                           "--no-record", timeout=300)
     cfg = load_config("default", ["env.horizon=40"])
-    expected = run_episode(cfg, make_policy("pg", cfg, 7), seed=7)
-    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
-    assert result["score"] == expected.score.to_dict()
-    assert result["late_actions"] == 0
-
-
-def test_distributed_hdrl_acts_as_the_in_process_hdrl(tmp_path):
-    """10 agent processes with the shipped hdrl, acted by ONNX Runtime (no torch in them):
-    every bee's actions and the score are those of the in-process policy."""
-    result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", "hdrl",
-                          "--no-record", timeout=300)
-    cfg = load_config("default", ["env.horizon=40"])
-    expected = run_episode(cfg, make_policy("hdrl", cfg, 7), seed=7)
+    expected = run_episode(cfg, make_policy(policy, cfg, 7), seed=7)
     np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
     assert result["score"] == expected.score.to_dict()
     assert result["late_actions"] == 0

@@ -46,6 +46,12 @@ CAUSES = ("none", "stochastic", "energy", "lost")
 STATS = kernels.STATS  # a scenario's counters, `World.stats`
 
 
+def state_size(n_bees: int, n_flowers: int) -> int:
+    """Length of `World.state()`: every bee's features, then per flower its features and an
+    orphan flag; a function of the config alone, for a state space built before any world."""
+    return n_bees * len(BEE_FEATURES) + n_flowers * (len(FLOWER_FEATURES) + 1)
+
+
 def urgency(t_max_frac: np.ndarray, now_frac: float | np.ndarray) -> np.ndarray:
     """u_j = 1 - max(0, t_max_j - t) / T (sec. 4.5), from the normalised t_max feature."""
     return (1.0 - np.maximum(t_max_frac - np.float32(now_frac), 0.0)).astype(np.float32)
@@ -499,8 +505,8 @@ class World:
 
     @property
     def state_size(self) -> int:
-        """Length of `state()`: the bee features of every bee, then 10 per flower."""
-        return self.N * len(BEE_FEATURES) + self.M * (len(FLOWER_FEATURES) + 1)
+        """Length of `state()` (`state_size(N, M)`)."""
+        return state_size(self.N, self.M)
 
     def state(self) -> np.ndarray:
         """(B, state_size) float32 in [0, 1]: the whole world, for a centralised critic.
