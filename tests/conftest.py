@@ -50,6 +50,7 @@ def cfg_with(cfg: Config, **dotted) -> Config:
 # Which tests belong to which tier: a whole file, or one test of it.
 TIERS: dict[str, tuple[str, ...]] = {
     "test_service.py": ("ros",),
+    "test_service_trust.py": ("ros",),
     "test_netns.py": ("ros",),
     "test_recording.py::test_replay_publishes_every_step_record": ("ros",),
     "test_recording.py::test_replay_stops_quietly_on_ctrl_c": ("ros",),

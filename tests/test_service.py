@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -79,8 +78,10 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
         lines = wait_for_line(proc, "bee 1 is lost", 20)
         noticed = time.monotonic() - killed_at
         assert noticed < 5.0, f"the world took {noticed:.1f} s to notice"
-        assert proc.wait(timeout=60) == 0, lines
-        score = json.loads(summary.read_text())["score"]
+        assert proc.wait(timeout=60) == 3, lines  # ran to T, but not complete: a bee was lost
+        result = json.loads(summary.read_text())
+        assert not result["complete"] and result["outcome"].startswith("bees [1] lost")
+        score = result["score"]
         assert score["failures_lost"] == 1 and score["failures_stochastic"] == 0
         assert score["orphans"] > 0 and score["steps"] == 400
         assert score["orphans_adopted"] > 0
@@ -116,48 +117,6 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
         stop(proc)
         for p in children_of(proc.pid):
             os.kill(p, signal.SIGKILL)
-
-
-ATTACKER = r"""
-import sys, time, rclpy
-from rclpy.node import Node
-from bee_interfaces.msg import BeeAction
-from bee_sim.ros import topics
-rclpy.init()
-node = Node("attacker")
-pub = node.create_publisher(BeeAction, topics.action(2).name, topics.action(2).qos)
-step = [0]
-node.create_subscription(topics.observation(2).msg_class(), topics.observation(2).name,
-                         lambda m: step.__setitem__(0, m.step), topics.observation(2).qos)
-end = time.monotonic() + float(sys.argv[1])
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.005)
-    s = step[0]
-    for msg in (BeeAction(step=s, bee=0, action=0, flower=-1),         # another bee's id
-                BeeAction(step=s + 1000, bee=2, action=0, flower=-1),  # stale step
-                BeeAction(step=s, bee=2, action=999, flower=-1),       # malformed action
-                BeeAction(step=s, bee=2, action=3, flower=-7)):        # not its flower
-        pub.publish(msg)
-rclpy.shutdown()
-"""
-
-
-def test_spoofed_stale_and_malformed_actions_are_rejected_and_never_applied(tmp_path):
-    env = ros_env()
-    attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, "12"], env=env)
-    try:
-        # lockstep (no late actions, so the score must match), long enough to be attacked
-        result, stderr = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--horizon",
-                                   "1500", "--no-record", env=env)
-    finally:
-        attacker.wait(timeout=30)
-    assert result["rejected_messages"] >= 4
-    for kind in ("a spoofed action", "a stale action", "a malformed action",
-                 "a harvest of a flower not its own"):
-        assert stderr.count(f"rejected {kind} on bee 2") == 1, f"{kind!r} should be logged once"
-    expected = in_process("tiny", 3, "env.horizon=1500")
-    assert result["late_actions"] == 0
-    assert result["score"] == expected.score.to_dict()  # nothing the attacker sent was applied
 
 
 def test_bad_config_is_one_line_before_anything_starts(tmp_path):
@@ -216,7 +175,7 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_line(proc, "the episode starts", 60)
-        retask = next(p for p in children_of(proc.pid) if cmdline(p).rstrip().endswith("retask"))
+        retask = next(p for p in children_of(proc.pid) if "bee_sim retask" in cmdline(p))
         os.kill(retask, signal.SIGKILL)
         wait_for_line(proc, "settles claims itself", 30)
         assert proc.wait(timeout=60) == 0

@@ -145,7 +145,7 @@ def _allowed(kind: int, spare: int, load: float, reach: bool, done: bool, gives:
 
 @_compiled
 def _urgency(t_max_frac: np.float32, now_frac: np.float32) -> np.float32:
-    """u_j = 1 - max(0, t_max_j - t) / T, in float32 as `world.urgency`."""
+    """u_j = 1 - max(0, t_max_j - t) / T, in float32 as `views.urgency`."""
     gap = np.float32(t_max_frac - now_frac)
     if gap < np.float32(0.0):
         gap = np.float32(0.0)

@@ -36,6 +36,7 @@ from .features import BEE_FEATURES, FLOWER_FEATURES, FlowerFeature
 from .reach import in_reach
 from .scenario import Scenario
 from .score import Score
+from .views import flower_static, urgency
 
 _T_MAX = FlowerFeature.T_MAX
 
@@ -50,11 +51,6 @@ def state_size(n_bees: int, n_flowers: int) -> int:
     """Length of `World.state()`: every bee's features, then per flower its features and an
     orphan flag; a function of the config alone, for a state space built before any world."""
     return n_bees * len(BEE_FEATURES) + n_flowers * (len(FLOWER_FEATURES) + 1)
-
-
-def urgency(t_max_frac: np.ndarray, now_frac: float | np.ndarray) -> np.ndarray:
-    """u_j = 1 - max(0, t_max_j - t) / T (sec. 4.5), from the normalised t_max feature."""
-    return (1.0 - np.maximum(t_max_frac - np.float32(now_frac), 0.0)).astype(np.float32)
 
 
 @dataclass(eq=False)
@@ -143,14 +139,9 @@ class World:
         co = rw.cooperation
         self._cooperation = np.array([co.low, co.alt, co.same, co.none], dtype=np.float64)
         # Static flower features, per flower; gathered into slots at reset and on adoption.
-        T = self.horizons[:, None]
-        self._flower_static = np.zeros((self.B, self.M, len(FLOWER_FEATURES)), np.float32)
-        self._flower_static[..., FlowerFeature.X] = self.flower_col / g1
-        self._flower_static[..., FlowerFeature.Y] = self.flower_row / g1
-        self._flower_static[..., FlowerFeature.T_MIN] = self.t_min / T
-        self._flower_static[..., FlowerFeature.T_MAX] = self.t_max / T
-        self._flower_static[..., FlowerFeature.PRIORITY] = self.priority
-        self._flower_static[..., FlowerFeature.HARD] = self.hard
+        self._flower_static = flower_static(self.flower_row, self.flower_col, self.t_min,
+                                            self.t_max, self.priority, self.hard, self.grid,
+                                            self.horizons[:, None])
         self.reset()
 
     # ------------------------------------------------------------------ time

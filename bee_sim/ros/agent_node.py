@@ -1,9 +1,14 @@
 """One bee as one process: `ros2 run bee_sim agent --bee 3`.
 
-The agent hears only its own observation topic and the latched scenario (for the rules and
-the policy settings of the run). It answers each step with one action on its own topic and,
-when it wants orphans, one claim to the retask node. It exits by itself when the world goes
-silent (the observation publisher's liveliness is lost) or never shows up.
+The agent knows only what its bee may know (docs/ros.md, "Need to know"): its brief (the rules,
+its start, its own task set), its own observations, and the shared orphan list. It answers each
+step with one action on its own topic and, when it wants orphans, one claim to the retask node.
+
+Every message it hears is checked before it is used: of its run, signed with its bee's key (or
+the run key, for the orphan list), of the right bee, sizes and steps in range. Anything else is
+rejected and counted (the world's summary adds the count up); nothing crashes the agent. It
+exits when the world says its bee is gone (with the cause), when the episode is over, or when
+the world goes silent.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import os
 import socket
 import sys
 import time
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -21,65 +27,162 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from bee_interfaces.msg import AgentHello, BeeAction, OrphanClaim
+from bee_sim.config import Config, ConfigError
 from bee_sim.core import HARVEST
+from bee_sim.core.views import flower_static, orphan_view
 from bee_sim.policies import make_policy
 
 from . import topics
-from .convert import observation_from_msg, scenario_from_msg
-from .node_util import PeerLiveliness, follow_world, run_main
+from .auth import Credentials, CredentialsError, Signer, read_fd, read_key_file
+from .convert import config_from_brief, observation_from_msg
+from .node_util import (
+    PeerLiveliness,
+    follow_world,
+    log,
+    parameter_overrides,
+    run_main,
+    split_ros_args,
+)
+from .validation import Gate, Rejections
+
+PARAMETERS = {"bee": int, "policy": str, "checkpoint": str}
+
+
+class OrphanBoard:
+    """The shared orphan list as last heard, by its stamp, with the features that do not
+    change; `view(bee_row, bee_col, t)` is this bee's view of it (bee_sim.core.views)."""
+
+    def __init__(self, step: int, flowers: list[Any], cfg: Config, grid: int, horizon: int):
+        self.step = step
+        self.grid, self.horizon, self.max_orphans = grid, horizon, cfg.env.max_orphans
+        self.ids = np.array([f.id for f in flowers], dtype=np.int64)
+        self.row = np.array([f.row for f in flowers], dtype=np.int64)
+        self.col = np.array([f.col for f in flowers], dtype=np.int64)
+        self.static = flower_static(
+            self.row, self.col, np.array([f.t_min for f in flowers], dtype=np.int64),
+            np.array([f.t_max for f in flowers], dtype=np.int64),
+            np.array([f.priority for f in flowers], dtype=np.float64),
+            np.array([f.hard for f in flowers], dtype=bool), grid, horizon)
+
+    def view(self, bee_row: int, bee_col: int, t: int) -> tuple[np.ndarray, ...]:
+        return orphan_view(self.ids, self.static, self.row, self.col, bee_row, bee_col, t,
+                           self.horizon, self.grid, self.max_orphans)
+
+
+def check_orphans(msg: Any, grid: int, horizon: int, max_orphans: int) -> str | None:
+    """Why an orphan list cannot be the world's, or None."""
+    if not 0 <= msg.step <= horizon:
+        return f"step {msg.step} is outside the episode (T = {horizon})"
+    if len(msg.orphans) > max_orphans:
+        return f"{len(msg.orphans)} orphans, the list holds {max_orphans}"
+    ids = [f.id for f in msg.orphans]
+    if ids != sorted(set(ids)) or any(i < 0 for i in ids):
+        return "flower ids are not distinct and ascending"
+    if any(not (0 <= f.row < grid and 0 <= f.col < grid) for f in msg.orphans):
+        return "a flower outside the grid"
+    return None
 
 
 class AgentNode(Node):
-    def __init__(self, bee: int, policy: str | None, world_timeout: float,
+    def __init__(self, bee: int, credentials: Credentials, policy: str | None,
                  checkpoint: str | None = None):
         super().__init__(f"bee_{bee}")
-        self.bee = bee
-        self.checkpoint = checkpoint
-        self.policy_name = policy
+        self.bee, self.checkpoint, self.policy_name = bee, checkpoint, policy
+        self.sign = Signer(credentials)
+        self.rejections = Rejections(self.get_logger().warning, where="from the world's topics",
+                                     other="from the world's topics")
+        self.gate = Gate(credentials, self.rejections)
+        self.key, self.run_key = credentials.key, credentials.run_key
         self.policy = None
-        self.cfg = None
-        self.world_timeout = world_timeout
+        self.cfg: Config | None = None
+        self.grid = self.horizon = 0
         self.last_step = -1
         self.cached: tuple[BeeAction, OrphanClaim | None] | None = None
+        self.boards: dict[int, OrphanBoard] = {}   # by stamp: the last few lists heard
+        self.waiting: Any | None = None             # an observation whose list has not come
+        self.ended: str | None = None               # why this process is done
+        self.exit_code = 0
         self.world = PeerLiveliness()
         self.last_heard = time.monotonic()
 
-        self.pub_action = self.create_publisher(BeeAction, topics.action(bee).name,
+        self.pub_action = self.create_publisher(BeeAction, topics.action(bee).relative,
                                                 topics.action(bee).qos)
-        self.pub_claim = self.create_publisher(OrphanClaim, topics.CLAIMS.name, topics.CLAIMS.qos)
-        self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.name, topics.HELLO.qos)
-        self.create_subscription(topics.SCENARIO.msg_class(), topics.SCENARIO.name,
-                                 self.on_scenario, topics.SCENARIO.qos)
+        self.pub_claim = self.create_publisher(OrphanClaim, topics.CLAIMS.relative,
+                                               topics.CLAIMS.qos)
+        self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.relative,
+                                               topics.HELLO.qos)
+        brief = topics.brief(bee)
+        self.create_subscription(brief.msg_class(), brief.relative, self.on_brief, brief.qos)
+        self.create_subscription(topics.ORPHANS.msg_class(), topics.ORPHANS.relative,
+                                 self.on_orphans, topics.ORPHANS.qos)
         obs = topics.observation(bee)
-        self.create_subscription(obs.msg_class(), obs.name, self.on_observation, obs.qos,
+        self.create_subscription(obs.msg_class(), obs.relative, self.on_observation, obs.qos,
                                  event_callbacks=SubscriptionEventCallbacks(
                                      liveliness=self.world.on_change))
         self.hello_timer = self.create_timer(0.5, self.say_hello)
 
     # ------------------------------------------------------------------ start-up
 
-    def on_scenario(self, msg) -> None:
-        if self.policy is not None:
+    def on_brief(self, msg) -> None:
+        if self.policy is not None or not self.gate.ours(msg):
             return
-        _, self.cfg = scenario_from_msg(msg)
-        name = self.policy_name or msg.policy
-        self.policy = make_policy(name, self.cfg, seed=int(msg.seed), checkpoint=self.checkpoint)
+        if not self.gate.signed(msg, self.key, self.bee, "brief"):
+            return
+        if msg.bee != self.bee:
+            self.rejections(self.bee, "a brief of another bee", f"bee {msg.bee}")
+            return
+        try:
+            cfg = config_from_brief(msg)
+            name = self.policy_name or msg.policy
+            self.policy = make_policy(name, cfg, seed=int(msg.seed), checkpoint=self.checkpoint)
+        except (ConfigError, ValueError) as exc:
+            self.finish(f"cannot play the brief: {exc}", code=2)
+            return
         self.policy.reset(int(msg.seed))
-        self.policy_name = name
+        self.cfg, self.policy_name = cfg, name
+        self.grid, self.horizon = int(msg.grid), int(msg.horizon)
         self.last_heard = time.monotonic()
         self.say_hello()
 
     def say_hello(self) -> None:
         if self.policy is not None and self.last_step < 0:
-            self.pub_hello.publish(AgentHello(role="agent", bee=self.bee, pid=os.getpid(),
-                                              host=socket.gethostname(),
-                                              policy=self.policy_name))
+            self.pub_hello.publish(self.sign.own(AgentHello(
+                role="agent", bee=self.bee, pid=os.getpid(), host=socket.gethostname(),
+                policy=self.policy_name)))
 
     # ------------------------------------------------------------------ steps
 
+    def on_orphans(self, msg) -> None:
+        if self.cfg is None or not self.gate.ours(msg):
+            return
+        if not self.gate.signed(msg, self.run_key, self.bee, "orphan list"):
+            return
+        problem = check_orphans(msg, self.grid, self.horizon, self.cfg.env.max_orphans)
+        if problem is not None:
+            self.rejections(self.bee, "a malformed orphan list", problem)
+            return
+        self.boards[int(msg.step)] = OrphanBoard(int(msg.step), list(msg.orphans), self.cfg,
+                                                 self.grid, self.horizon)
+        for old in sorted(self.boards)[:-4]:
+            del self.boards[old]
+        if self.waiting is not None and int(self.waiting.orphans_step) in self.boards:
+            waiting, self.waiting = self.waiting, None
+            self.act(waiting)
+
     def on_observation(self, msg) -> None:
+        if self.cfg is None or not self.gate.ours(msg):
+            return
+        if not self.gate.signed(msg, self.key, self.bee, "observation"):
+            return
+        if msg.bee != self.bee or not 0 <= msg.step <= self.horizon:
+            self.rejections(self.bee, "a malformed observation",
+                            f"bee {msg.bee}, step {msg.step} (T = {self.horizon})")
+            return
         self.last_heard = time.monotonic()
-        if self.policy is None or msg.bee != self.bee or msg.step < self.last_step:
+        if msg.ended:
+            self.finish(_why(self.bee, msg.ended), code=1 if msg.ended == "lost" else 0)
+            return
+        if msg.step < self.last_step:
             return
         if msg.step == self.last_step:  # a resend: our answer may have been lost
             if self.cached is not None:
@@ -88,7 +191,21 @@ class AgentNode(Node):
                     self.pub_claim.publish(claim)
                 self.pub_action.publish(action)
             return
-        obs = observation_from_msg(msg, self.cfg.env.max_tasks, self.cfg.env.max_orphans)
+        if int(msg.orphans_step) not in self.boards:
+            self.waiting = msg  # its orphan list is on the way (another topic)
+            return
+        self.act(msg)
+
+    def act(self, msg) -> None:
+        board = self.boards[int(msg.orphans_step)]
+        try:
+            if not (0 <= msg.row < self.grid and 0 <= msg.col < self.grid):
+                raise ValueError(f"cell ({msg.row}, {msg.col}) is outside the grid")
+            obs = observation_from_msg(msg, self.cfg.env.max_tasks,
+                                       board.view(int(msg.row), int(msg.col), int(msg.step)))
+        except ValueError as exc:
+            self.rejections(self.bee, "a malformed observation", str(exc))
+            return
         act, scores = self.policy.act(obs)
         a = int(act[0, 0])
         flower = int(obs.task_ids[0, 0, a - HARVEST]) if a >= HARVEST else -1
@@ -97,42 +214,93 @@ class AgentNode(Node):
             wanted = np.flatnonzero(scores[0, 0] > 0)
             wanted = wanted[obs.orphan_ids[0, wanted] >= 0]
             if wanted.size:
-                claim = OrphanClaim(step=msg.step, bee=self.bee,
-                                    flowers=[int(f) for f in obs.orphan_ids[0, wanted]],
-                                    scores=[float(s) for s in scores[0, 0, wanted]])
-        action = BeeAction(step=msg.step, bee=self.bee, action=a, flower=flower,
-                           claimed=claim is not None)
+                claim = self.sign.own(OrphanClaim(
+                    step=msg.step, bee=self.bee,
+                    flowers=[int(f) for f in obs.orphan_ids[0, wanted]],
+                    scores=[float(s) for s in scores[0, 0, wanted]]))
+        action = self.sign.own(BeeAction(step=msg.step, bee=self.bee, action=a, flower=flower,
+                                         claimed=claim is not None,
+                                         rejected=self.rejections.count))
         if claim is not None:
             self.pub_claim.publish(claim)  # before the action: the world then asks for claims
         self.pub_action.publish(action)
-        self.last_step = msg.step
+        self.last_step = int(msg.step)
         self.cached = (action, claim)
+
+    def finish(self, why: str, code: int) -> None:
+        self.ended, self.exit_code = why, code
+
+
+def _why(bee: int, ended: str) -> str:
+    return {"over": "the episode is over",
+            "lost": f"the world declared bee {bee} lost (its agent did not answer in time)",
+            }.get(ended, f"bee {bee} has failed ({ended})")
+
+
+def _credentials(args: argparse.Namespace) -> Credentials:
+    if args.key_fd is not None:
+        return read_fd(args.key_fd)
+    if args.key_file is not None:
+        return read_key_file(args.key_file)
+    raise CredentialsError(
+        "no credentials: the world hands them to the agents it starts; for an agent started "
+        "by hand (world --no-spawn) pass --key-file <key-dir>/bee_<i>.key")
 
 
 def main(argv: list[str] | None = None) -> int:
+    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     parser = argparse.ArgumentParser(prog="agent", description="One bee of the bee_sim service.")
-    parser.add_argument("--bee", type=int, required=True, help="the bee this process plays")
+    parser.add_argument("--bee", type=int, default=None, help="the bee this process plays")
     parser.add_argument("--policy", default=None,
                         help="random, greedy, hdrl, ddqn, pg, ... (default: the policy the "
                              "world names)")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
                         help="weights of a learned policy (default checkpoints/<policy>.pt, "
                              "or .onnx for hdrl and the -onnx policies)")
+    parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--key-file", default=None, metavar="PATH",
+                        help="this bee's key file, from the world's --key-dir (--no-spawn)")
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="exit when no world has appeared after this long (s)")
-    args = parser.parse_args(argv)
+    args = parser.parse_args(own)
 
     def body() -> int:
-        rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)
-        node = AgentNode(args.bee, args.policy, args.world_timeout, args.checkpoint)
+        try:
+            creds = _credentials(args)
+        except CredentialsError as exc:
+            print(f"agent: error: {exc}", file=sys.stderr)
+            return 2
+        rclpy.init(args=["agent", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
+        try:
+            for name, value in parameter_overrides("agent", PARAMETERS).items():
+                setattr(args, name, value)
+        except ValueError as exc:
+            print(f"agent: error: {exc}", file=sys.stderr)
+            return 2
+        bee = creds.bee if args.bee is None else args.bee
+        if creds.role != "agent" or bee != creds.bee:
+            print(f"agent: error: the credentials are for {creds.role} {creds.bee}, not bee "
+                  f"{bee}", file=sys.stderr)
+            return 2
+        node = AgentNode(bee, creds, args.policy, args.checkpoint)
+        who = f"bee {bee}"
+
         def world_gone() -> bool:
             silent = time.monotonic() - node.last_heard
             return node.world.gone or (node.last_step >= 0 and silent > args.world_timeout)
-        return follow_world(node, f"bee {args.bee}", world_gone,
-                            joined=lambda: node.policy is not None,
-                            startup_timeout=args.startup_timeout)
+
+        code = follow_world(node, who, world_gone, joined=lambda: node.policy is not None,
+                            startup_timeout=args.startup_timeout,
+                            done=lambda: node.ended is not None)
+        if node.ended is not None:
+            counts = node.rejections
+            if node.ended != _why(bee, "over") or counts.count or counts.foreign:
+                log(who, f"{node.ended}; exiting ({counts.count} messages rejected, "
+                         f"{counts.foreign} of other runs ignored)")
+            return node.exit_code
+        return code
 
     return run_main(body)
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import yaml
 
-from bee_interfaces.msg import BeeObservation, EpisodeSummary, Flower
+from bee_interfaces.msg import BeeBrief, BeeObservation, EpisodeSummary, Flower, OrphanList
 from bee_interfaces.msg import Scenario as ScenarioMsg
 from bee_sim.config import Config, from_record
 from bee_sim.core import BeeFeature, FlowerFeature, Observation, Scenario, Score, n_actions
@@ -65,24 +65,28 @@ def scenario_from_msg(msg: ScenarioMsg) -> tuple[Scenario, Config]:
 
 # ---------------------------------------------------------------- observation
 
-def observation_to_msg(obs: Observation, bee: int, step: int, resend: bool = False,
+def observation_to_msg(obs: Observation, bee: int, step: int, cell: tuple[int, int],
+                       orphans_step: int = 0, resend: bool = False,
                        index: int = 0) -> BeeObservation:
+    """Bee `bee`'s own part of the observation, and its (row, col): the orphan list goes on
+    its own topic, and the agent sees it from its cell."""
     b, i = index, bee
     return BeeObservation(
-        step=step, bee=bee, bee_state=_f32(obs.bee[b, i]), task_ids=_i32(obs.task_ids[b, i]),
+        step=step, bee=bee, row=int(cell[0]), col=int(cell[1]), bee_state=_f32(obs.bee[b, i]),
+        task_ids=_i32(obs.task_ids[b, i]),
         tasks=_f32(obs.tasks[b, i]), task_mask=_u8(obs.task_mask[b, i]),
-        orphan_ids=_i32(obs.orphan_ids[b]), orphans=_f32(obs.orphans[b, i]),
-        orphan_mask=_u8(obs.orphan_mask[b, i]), action_mask=_u8(obs.action_mask[b, i]),
-        resend=resend)
+        action_mask=_u8(obs.action_mask[b, i]), resend=resend, orphans_step=orphans_step)
 
 
-def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) -> Observation:
-    """One bee's observation as a (1, 1, ...) batch, the shape every policy takes.
+def observation_from_msg(msg: BeeObservation, max_tasks: int,
+                         orphans: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Observation:
+    """One bee's observation as a (1, 1, ...) batch, the shape every policy takes, with the
+    orphan list as this bee sees it (`bee_sim.core.views.orphan_view`: ids, features, mask).
 
     Raises ValueError if the arrays do not have the sizes the config promises. This runs in
     every agent at every step, so each array is converted exactly once.
     """
-    K, n_orphans = max_tasks, max_orphans
+    K = max_tasks
     n_bee, n_flower = len(BeeFeature), len(FlowerFeature)
 
     def arr(field: str, src, dst, shape: tuple[int, ...]) -> np.ndarray:
@@ -92,21 +96,45 @@ def observation_from_msg(msg: BeeObservation, max_tasks: int, max_orphans: int) 
                              f"{math.prod(shape)}")
         return data.astype(dst).reshape(shape)  # astype copies: the message may be reused
 
+    orphan_ids, orphan_feats, orphan_mask = orphans
     return Observation(
         bee=arr("bee_state", np.float32, np.float32, (1, 1, n_bee)),
         tasks=arr("tasks", np.float32, np.float32, (1, 1, K, n_flower)),
         task_mask=arr("task_mask", np.uint8, np.int8, (1, 1, K)),
-        orphans=arr("orphans", np.float32, np.float32, (1, 1, n_orphans, n_flower)),
-        orphan_mask=arr("orphan_mask", np.uint8, np.int8, (1, 1, n_orphans)),
+        orphans=orphan_feats[None, None], orphan_mask=orphan_mask[None, None],
         action_mask=arr("action_mask", np.uint8, np.int8, (1, 1, n_actions(K))),
         task_ids=arr("task_ids", np.int32, np.int64, (1, 1, K)),
-        orphan_ids=arr("orphan_ids", np.int32, np.int64, (1, n_orphans)))
+        orphan_ids=orphan_ids[None])
+
+
+# ---------------------------------------------------------------- need to know
+
+def brief_msg(scenario: Scenario, cfg: Config, policy: str, bee: int) -> BeeBrief:
+    """What bee `bee`'s agent needs: the rules, its start and its own task set; no failure
+    step, nobody else's data."""
+    s = scenario
+    return BeeBrief(seed=int(s.seed), bee=bee, grid=s.grid, horizon=s.horizon,
+                    row=int(s.bee_row[bee]), col=int(s.bee_col[bee]),
+                    tasks=[flower_msg(s, int(j)) for j in np.flatnonzero(s.owner == bee)],
+                    config_yaml=yaml.safe_dump(cfg.to_dict()), policy=policy)
+
+
+def config_from_brief(msg: BeeBrief) -> Config:
+    return from_record(yaml.safe_load(msg.config_yaml), "<brief message>")
+
+
+def orphan_list_msg(scenario: Scenario, orphan_ids: np.ndarray, owner: np.ndarray,
+                    step: int) -> OrphanList:
+    """The listed orphans (ids >= 0, by slot) with their data and the failed bee each came
+    from, stamped with the step from which the list holds."""
+    return OrphanList(step=int(step), orphans=[flower_msg(scenario, int(j), int(owner[j]))
+                                               for j in orphan_ids if j >= 0])
 
 
 # ---------------------------------------------------------------- summary
 
 def summary_msg(score: Score, seed: int, policy: str, complete: bool, late: int,
-                rejected: int) -> EpisodeSummary:
+                rejected: int, outcome: str = "complete", foreign: int = 0) -> EpisodeSummary:
     return EpisodeSummary(
         seed=int(seed), steps=score.steps, complete=complete, policy=policy,
         pollen=score.pollen, pollen_available=score.pollen_available,
@@ -114,4 +142,4 @@ def summary_msg(score: Score, seed: int, policy: str, complete: bool, late: int,
         hd_percent=score.hd_percent, failures=score.failures, failures_lost=score.failures_lost,
         orphans=score.orphans, orphans_adopted=score.orphans_adopted,
         invalid_actions=score.invalid_actions, late_actions=late, rejected_messages=rejected,
-        score_json=json.dumps(score.to_dict()))
+        score_json=json.dumps(score.to_dict()), outcome=outcome, foreign_messages=foreign)

@@ -1,12 +1,17 @@
 """The step protocol of the world node: one episode in lockstep (docs/ros.md).
 
 Each step:
-  1. collect: publish each active bee's observation on that bee's topic and wait until every
+  1. collect: publish the orphan list if it changed (stamped with the step), then each active
+     bee's observation on that bee's topic (naming the list's stamp), and wait until every
      active bee has answered or the step's deadline passes (a bee that misses it does nothing
      that step, counted late; in real time, `--rate`, the step lasts to its tick);
   2. apply: the actions through the core; if bees claimed orphans, the claims are settled
      (bee_sim.ros.settlement) and applied; the step record and failure events go out;
   3. after: bees whose agents went silent are failed as "lost"; markers; progress.
+
+Every message goes out signed (bee_sim.ros.auth): an observation with its bee's key, the
+orphan list and the step record with the run key, the claim window with the retask node's.
+A bee that fails gets one last observation saying why (`ended`), and its agent exits.
 """
 
 from __future__ import annotations
@@ -17,12 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from bee_interfaces.msg import FailureEvent, StepRecord
+from bee_interfaces.msg import BeeObservation, FailureEvent, StepRecord
 from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World
 from bee_sim.core.claims import adoptions
 
 from . import topics
-from .convert import observation_to_msg
+from .auth import Signer
+from .convert import observation_to_msg, orphan_list_msg
 from .markers import Markers
 from .node_util import log, spin_until
 from .peers import Peers
@@ -35,10 +41,14 @@ class Lockstep:
 
     def __init__(self, world: World, inbox: Inbox, peers: Peers, settlement: ClaimSettlement,
                  publish: Callable[[topics.Topic, Any], None], markers: Markers,
-                 step_timeout: float):
+                 step_timeout: float, signer: Signer):
         self.world, self.inbox, self.peers, self.settlement = world, inbox, peers, settlement
         self.publish, self.markers, self.step_timeout = publish, markers, step_timeout
+        self.signer = signer
         self.late = 0
+        self.lost: list[int] = []  # bees lost to a silent agent: the episode is not complete
+        self.orphans_step = -1     # the stamp of the orphan list last published
+        self._listed: list[int] | None = None
         self.applied: list[list[int]] = []  # the action of every bee at every step
         self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.step_seconds: list[float] = []  # observations out to step applied, per step
@@ -69,9 +79,15 @@ class Lockstep:
         w, inbox = self.world, self.inbox
         t = w.t
         inbox.open_step(t)
+        self.publish_orphans()
         active = [int(i) for i in np.flatnonzero(w.alive[0])]
+        sign = self.signer.to_bee
+        def observation(i: int, resend: bool = False) -> Any:
+            cell = (w.bee_row[0, i], w.bee_col[0, i])
+            return sign(observation_to_msg(w.obs, i, t, cell, self.orphans_step, resend), i)
+
         for i in active:
-            self.publish(topics.observation(i), observation_to_msg(w.obs, i, t))
+            self.publish(topics.observation(i), observation(i))
         resend_every = min(0.25, self.step_timeout / 4)
         last_send = time.monotonic()
 
@@ -80,8 +96,7 @@ class Lockstep:
             if time.monotonic() - last_send > resend_every:
                 for i in active:
                     if i not in inbox.actions:
-                        self.publish(topics.observation(i),
-                                     observation_to_msg(w.obs, i, t, resend=True))
+                        self.publish(topics.observation(i), observation(i, resend=True))
                 last_send = time.monotonic()
 
         def all_in() -> bool:  # every active bee answered, or is gone
@@ -117,10 +132,10 @@ class Lockstep:
         res = w.end_step(pending, winners=winners)
         self.adopted += [(t, int(w.owner[0, j]), int(j))
                          for j in np.flatnonzero(w.owner[0] != owner_before)]
-        self.publish(topics.STEPS, StepRecord(
+        self.publish(topics.STEPS, self.signer.run(StepRecord(
             step=t, actions=[int(a) for a in acts[0]], acted=[bool(x) for x in res.acted[0]],
             adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
-            rewards=[float(r) for r in res.reward[0]]))
+            rewards=[float(r) for r in res.reward[0]])))
         for i in np.flatnonzero(res.failed[0]):
             self.announce_failure(int(i))
         return res
@@ -131,6 +146,7 @@ class Lockstep:
         lost = [int(i) for i in np.flatnonzero(w.alive[0]) if self.peers.is_lost(int(i))]
         if lost and not res.done:
             w.lose(0, lost)
+            self.lost += lost
             for i in lost:
                 log("world", f"bee {i} is lost (its agent stopped answering): its tasks "
                              f"are orphans now")
@@ -141,12 +157,29 @@ class Lockstep:
             log("world", f"step {w.t}/{w.horizon}  pollen {s.pollen:.0f}  flowers {s.flowers}  "
                          f"failures {s.failures}  adopted {s.orphans_adopted}  late {self.late}")
 
+    def publish_orphans(self) -> None:
+        """The orphan list on its shared topic, when it changed (and once at the start)."""
+        w = self.world
+        listed = [int(j) for j in w.obs.orphan_ids[0] if j >= 0]
+        if listed != self._listed:
+            self._listed, self.orphans_step = listed, w.t
+            self.publish(topics.ORPHANS, self.signer.run(orphan_list_msg(
+                w.scenarios[0], w.obs.orphan_ids[0], w.owner[0], w.t)))
+
     def announce_failure(self, bee: int) -> None:
+        """The failure event for everyone, and the bee's last observation for its agent."""
         w = self.world
         orphaned = np.flatnonzero((w.owner[0] == bee) & ~w.harvested[0])
-        self.publish(topics.FAILURES, FailureEvent(step=w.t, bee=bee,
-                                                   cause=CAUSES[int(w.cause[0, bee])],
-                                                   orphaned=[int(j) for j in orphaned]))
+        cause = CAUSES[int(w.cause[0, bee])]
+        self.publish(topics.FAILURES, self.signer.run(FailureEvent(
+            step=w.t, bee=bee, cause=cause, orphaned=[int(j) for j in orphaned])))
+        self.tell_ended(bee, cause)
+
+    def tell_ended(self, bee: int, why: str) -> None:
+        """One last observation for the bee's agent: it exits on it, saying why."""
+        self.publish(topics.observation(bee), self.signer.to_bee(
+            BeeObservation(step=self.world.t, bee=bee, ended=why,
+                           orphans_step=max(self.orphans_step, 0)), bee))
 
     def played(self) -> dict[str, Any]:
         """What was played: every bee's action per step, the adoptions, the step times."""

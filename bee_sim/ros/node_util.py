@@ -80,9 +80,11 @@ class PeerLiveliness:
 
 def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callable[[], bool],
                  startup_timeout: float, tick: float = 0.05,
-                 on_tick: Callable[[], None] | None = None) -> int:
-    """Spin a process that follows the world: exit 0 once the world is gone, 1 if it never
-    came. Agents and the retask node leave by themselves; nothing has to reap them."""
+                 on_tick: Callable[[], None] | None = None,
+                 done: Callable[[], bool] = lambda: False) -> int:
+    """Spin a process that follows the world: exit 0 once the world is gone (or `done()`, the
+    caller says why), 1 if it never came. Agents and the retask node leave by themselves;
+    nothing has to reap them."""
     executor = make_executor(node)
     started = time.monotonic()
     try:
@@ -90,6 +92,8 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
             executor.spin_once(timeout_sec=tick)
             if on_tick is not None:
                 on_tick()
+            if done():
+                return 0
             if world_gone():
                 log(who, "the world is gone; exiting")
                 return 0
@@ -99,3 +103,66 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
     finally:
         node.destroy_node()
     return 0
+
+
+# ---------------------------------------------------------------- ROS conventions
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(the program's own arguments, the ROS arguments as `rclpy.init(args=...)` takes them).
+
+    As rcl reads a command line: each `--ros-args` opens a ROS section that runs to a `--` or
+    to the end; everything else is the program's."""
+    own, ros = [], []
+    inside = False
+    for token in argv:
+        if token == "--ros-args":
+            inside = True
+            ros.append(token)
+        elif token == "--" and inside:
+            inside = False
+        elif inside:
+            ros.append(token)
+        else:
+            own.append(token)
+    return own, ros
+
+
+def forwarded_ros_args(ros_args: list[str]) -> list[str]:
+    """The remaps a process passes on to the processes it starts: its namespace and topic
+    remaps, so the whole run moves together; not node names, parameters or log settings."""
+    out, tokens = [], iter(ros_args)
+    for token in tokens:
+        if token in ("-r", "--remap"):
+            rule = next(tokens, "")
+            target = rule.split(":=", 1)[0]
+            if ":=" in rule and target.split(":")[-1] not in ("__node", "__name"):
+                out += ["-r", rule]
+    return out
+
+
+# what every rclpy node declares for itself; not ours to check
+_NODE_OWN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
+
+
+def parameter_overrides(node_name: str, known: dict[str, type]) -> dict[str, object]:
+    """The `-p name:=value` (and params-file) values given for `node_name`, checked against
+    `known` (name -> type). Raises ValueError naming an unknown parameter or a bad type."""
+    from rclpy.node import Node
+    probe = Node(node_name, automatically_declare_parameters_from_overrides=True,
+                 start_parameter_services=False)
+    try:
+        given = {name: p.value for name, p in probe.get_parameters_by_prefix("").items()
+                 if name not in _NODE_OWN_PARAMETERS}
+    finally:
+        probe.destroy_node()
+    out: dict[str, object] = {}
+    for name, value in given.items():
+        if name not in known:
+            raise ValueError(f"unknown parameter '{name}' (known: {', '.join(known)})")
+        want = known[name]
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, want) or isinstance(value, bool) != (want is bool):
+            raise ValueError(f"parameter '{name}' must be a {want.__name__}, not {value!r}")
+        out[name] = value
+    return out

@@ -2,8 +2,9 @@
 
 The world starts the episode once every agent and the retask node have said hello (a matched
 subscription is not yet a ready one). During the episode an agent counts as lost when it has
-not answered for `lost_timeout`, or sooner when its action publisher's liveliness is gone and it
-has been silent for longer than the liveliness lease.
+not answered for `lost_timeout`, or sooner when its process is known to have exited (the world
+started it) and it has been silent for longer than the liveliness lease. A paused agent (its
+liveliness lapses too) is not lost before `lost_timeout`: if it comes back by then it carries on.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from .node_util import PeerLiveliness, spin_until
 class Peers:
     """The hellos heard so far, and each agent's liveliness and time of its last answer."""
 
-    def __init__(self, n_bees: int, lost_timeout: float):
+    def __init__(self, n_bees: int, lost_timeout: float,
+                 exited: Callable[[int], bool] = lambda bee: False):
         self.n_bees = n_bees
         self.lost_timeout = lost_timeout
+        self.exited = exited
         # grace 0: `is_lost` does the waiting, against the time of the last answer
         self.liveliness = [PeerLiveliness(grace=0.0) for _ in range(n_bees)]
         self.hello_agents: set[int] = set()
@@ -72,7 +75,9 @@ class Peers:
 
     def is_lost(self, bee: int) -> bool:
         """Silent for lost_timeout, or silent for longer than the liveliness lease with its
-        liveliness gone (a busy machine can let a lease lapse for a live agent)."""
+        process gone (a lapsed lease alone may be a busy machine or a paused process)."""
         silent = time.monotonic() - self.last_answer[bee]
+        if silent > self.lost_timeout:
+            return True
         lease = topics.LEASE.nanoseconds / 1e9
-        return silent > self.lost_timeout or (self.liveliness[bee].gone and silent > 1.5 * lease)
+        return silent > 1.5 * lease and self.liveliness[bee].gone and self.exited(bee)

@@ -3,10 +3,13 @@ and their reaping on every way out: success, Ctrl-C, SIGTERM and error."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import signal
 import subprocess
 import time
+
+from .auth import Credentials, pipe_with
 
 
 class Children:
@@ -14,9 +17,28 @@ class Children:
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
+        self.agents: dict[int, subprocess.Popen] = {}
 
-    def spawn(self, argv: list[str]) -> None:
-        self.procs.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL))
+    def spawn(self, executable: str, *args: str, credentials: Credentials,
+              ros_args: list[str] | None = None, bee: int | None = None) -> None:
+        """`ros2 run bee_sim <executable> <args>`, a process of the run; its credentials reach
+        it through an inherited pipe (`--key-fd`), which no other process can read."""
+        argv = ros2_run(executable, *args, ros_args=ros_args)  # before the pipe: may raise
+        fd = pipe_with(credentials)
+        try:
+            at = len(argv) - (len(ros_args) + 1 if ros_args else 0)
+            argv[at:at] = ["--key-fd", str(fd)]
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, pass_fds=(fd,))
+        finally:
+            os.close(fd)
+        self.procs.append(proc)
+        if bee is not None:
+            self.agents[bee] = proc
+
+    def exited(self, bee: int) -> bool:
+        """Whether the agent process of this bee (started here) has exited."""
+        proc = self.agents.get(bee)
+        return proc is not None and proc.poll() is not None
 
     def reap(self, grace: float = 5.0) -> None:
         for p in self.procs:
@@ -31,9 +53,11 @@ class Children:
                 p.wait()
 
 
-def ros2_run(executable: str, *args: str) -> list[str]:
-    """The command line of `ros2 run bee_sim <executable> <args>`."""
+def ros2_run(executable: str, *args: str, ros_args: list[str] | None = None) -> list[str]:
+    """The command line of `ros2 run bee_sim <executable> <args>`; `ros_args` (the world's
+    own remaps and namespace) go after `--ros-args`, so the child joins the same names."""
     ros2 = shutil.which("ros2")
     if ros2 is None:
         raise FileNotFoundError("ros2 is not on PATH: source install/setup.bash first")
-    return [ros2, "run", "bee_sim", executable, *args]
+    tail = ["--ros-args", *ros_args] if ros_args else []
+    return [ros2, "run", "bee_sim", executable, *args, *tail]

@@ -1,10 +1,13 @@
-"""The retask node: keeps the shared orphan list and settles who adopts each orphan.
+"""The retask node: settles who adopts each orphan. `ros2 run bee_sim retask`.
 
-Failure events add orphans; each step that has claims, the world sends a claim window (the
-orphan list of the step, the bees that may adopt, the bees that claimed). The node waits for
-those bees' claims (or a short timeout), settles them with the core's `resolve_claims` (best
-score wins, ties to the lower id), and answers with the assignment, so no orphan is adopted
-twice. `ros2 run bee_sim retask`.
+Each step that has claims, the world sends a claim window (the orphan list of the step, the
+bees that may adopt, the bees that claimed). The node waits for those bees' claims (or a short
+timeout), settles them with the core's `resolve_claims` (best score wins, ties to the lower id),
+and answers with the assignment, so no orphan is adopted twice.
+
+It trusts nothing it hears: a window must carry the retask node's MAC, a claim its bee's; a
+claim must fit the orphan list and come from a bee the window names. Anything else is rejected
+and counted, and the count goes back to the world in each assignment.
 """
 
 from __future__ import annotations
@@ -14,142 +17,199 @@ import os
 import socket
 import sys
 import time
+from typing import Any
 
 import numpy as np
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
-from bee_interfaces.msg import AgentHello, OrphanAssignment, OrphanList
+from bee_interfaces.msg import AgentHello, OrphanAssignment
 from bee_sim.core.claims import adoptions, resolve_claims, scores_by_slot
 
 from . import topics
-from .convert import flower_msg, scenario_from_msg
-from .node_util import PeerLiveliness, follow_world, run_main
+from .auth import Credentials, CredentialsError, Signer, read_fd, read_key_file
+from .convert import scenario_from_msg
+from .node_util import PeerLiveliness, follow_world, run_main, split_ros_args
+from .validation import Gate, Rejections, check_claim
+
+CLAIM_STEPS_AHEAD = 2  # claims are kept for the open step and the next ones, no further
 
 
 class RetaskNode(Node):
-    def __init__(self, claim_timeout: float):
+    def __init__(self, credentials: Credentials, claim_timeout: float):
         super().__init__("retask")
         self.claim_timeout = claim_timeout
-        self.scenario = None
-        self.cfg = None
-        self.orphans: dict[int, int] = {}          # flower -> the failed bee it came from
+        self.sign = Signer(credentials)
+        self.rejections = Rejections(self.get_logger().warning, where="from bee {bee}",
+                                     other="from the world")
+        self.gate = Gate(credentials, self.rejections)
+        self.n_bees = 0
+        self.max_orphans = 0
+        self.threshold = 0.0
         self.claims: dict[int, dict[int, tuple[list[int], list[float]]]] = {}
-        self.window = None                         # the open claim window, if any
+        self.window: Any | None = None             # the open claim window, if any
         self.window_deadline = 0.0
+        self.last_step = -1                        # the last step settled here
+        self.world_step = -1                       # the last step the world applied
         self.started = False
         self.world_last_seen = time.monotonic()
-        self.pub_orphans = self.create_publisher(OrphanList, topics.ORPHANS.name,
-                                                 topics.ORPHANS.qos)
-        self.pub_assign = self.create_publisher(OrphanAssignment, topics.ASSIGNMENTS.name,
+        self.reported, self.reported_at = 0, 0.0   # the rejection count the world has
+        self.pub_assign = self.create_publisher(OrphanAssignment, topics.ASSIGNMENTS.relative,
                                                 topics.ASSIGNMENTS.qos)
-        self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.name, topics.HELLO.qos)
+        self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.relative,
+                                               topics.HELLO.qos)
         for topic, callback in ((topics.SCENARIO, self.on_scenario),
-                                (topics.FAILURES, self.on_failure),
                                 (topics.CLAIMS, self.on_claim),
                                 (topics.CLAIM_WINDOW, self.on_window)):
-            self.create_subscription(topic.msg_class(), topic.name, callback, topic.qos)
+            self.create_subscription(topic.msg_class(), topic.relative, callback, topic.qos)
         self.world = PeerLiveliness()  # on the world's step publisher
-        self.create_subscription(topics.STEPS.msg_class(), topics.STEPS.name, self.on_step,
+        self.create_subscription(topics.STEPS.msg_class(), topics.STEPS.relative, self.on_step,
                                  topics.STEPS.qos, event_callbacks=SubscriptionEventCallbacks(
                                      liveliness=self.world.on_change))
         self.create_timer(0.5, self.say_hello)
 
+    @property
+    def joined(self) -> bool:
+        return self.n_bees > 0
+
     def on_scenario(self, msg) -> None:
-        if self.scenario is None:
-            self.scenario, self.cfg = scenario_from_msg(msg)
-            self.say_hello()
+        if self.joined or not self.gate.ours(msg):
+            return
+        if not self.gate.signed(msg, self.gate.credentials.run_key, -1, "scenario"):
+            return
+        scenario, cfg = scenario_from_msg(msg)
+        self.n_bees, self.max_orphans = scenario.n_bees, cfg.env.max_orphans
+        self.threshold = cfg.retask.adopt_threshold
+        self.say_hello()
 
     def say_hello(self) -> None:
-        if self.scenario is not None and not self.started:
-            self.pub_hello.publish(AgentHello(role="retask", bee=0, pid=os.getpid(),
-                                              host=socket.gethostname(), policy=""))
+        if self.joined and not self.started:
+            self.pub_hello.publish(self.sign.own(AgentHello(
+                role="retask", bee=0, pid=os.getpid(), host=socket.gethostname(), policy="")))
 
     def on_step(self, msg) -> None:
-        self.started = True
-        self.world_last_seen = time.monotonic()
-
-    # ------------------------------------------------------------------ orphan list
-
-    def on_failure(self, msg) -> None:
-        for flower in msg.orphaned:
-            self.orphans[int(flower)] = int(msg.bee)
-        self.publish_orphans(msg.step)
-
-    def publish_orphans(self, step: int) -> None:
-        if self.scenario is None:
-            return
-        flowers = [flower_msg(self.scenario, j, owner) for j, owner in sorted(self.orphans.items())]
-        self.pub_orphans.publish(OrphanList(step=int(step), orphans=flowers))
+        if self.gate.ours(msg) and self.gate.signed(msg, self.gate.credentials.run_key, -1,
+                                                    "step record"):
+            self.started = True
+            self.world_step = max(self.world_step, int(msg.step))
+            self.world_last_seen = time.monotonic()
 
     # ------------------------------------------------------------------ claims
 
     def on_claim(self, msg) -> None:
-        if len(msg.flowers) != len(msg.scores):
-            return  # malformed: never counted as a claim
-        self.claims.setdefault(int(msg.step), {})[int(msg.bee)] = (list(msg.flowers),
-                                                                   list(msg.scores))
+        if not self.joined or not self.gate.ours(msg):
+            return
+        problem = check_claim(self.n_bees, self.max_orphans, msg)
+        bee = int(msg.bee)
+        if problem is not None:
+            self.rejections(bee, problem.kind, problem.detail)
+            return
+        if not self.gate.signed(msg, self.gate.bee_key(bee), bee, "claim"):
+            return
+        now = max(self.world_step, self.last_step)
+        if not now < msg.step <= now + CLAIM_STEPS_AHEAD:
+            self.rejections(bee, "a claim out of step", f"step {msg.step}, the world is at "
+                                                        f"{now + 1}")
+            return
+        self.claims.setdefault(int(msg.step), {})[bee] = (list(msg.flowers), list(msg.scores))
         self.try_settle()
 
     def on_window(self, msg) -> None:
+        if not self.joined or not self.gate.ours(msg):
+            return
+        if not self.gate.signed(msg, self.gate.credentials.key, -1, "claim window"):
+            return
+        if len(msg.orphans) > self.max_orphans or msg.step <= self.last_step:
+            self.rejections(-1, "a malformed claim window", f"step {msg.step}, "
+                                                            f"{len(msg.orphans)} orphans")
+            return
         self.world_last_seen = time.monotonic()
         self.window = msg
         self.window_deadline = time.monotonic() + self.claim_timeout
-        # the world's list is the authoritative one for this step
-        listed = {int(f) for f in msg.orphans if f >= 0}
-        self.orphans = {f: self.orphans.get(f, -1) for f in listed}
         self.try_settle()
 
     def try_settle(self, force: bool = False) -> None:
         w = self.window
-        if w is None or self.cfg is None:
+        if w is None:
             return
-        got = self.claims.get(int(w.step), {})
-        missing = [int(b) for b in w.claimers if int(b) not in got]
+        step = int(w.step)
+        claimers = {int(b) for b in w.claimers}
+        got = self.claims.get(step, {})
+        missing = sorted(claimers - set(got))
         if missing and not force:
             return
         if missing:
-            self.get_logger().warning(f"step {w.step}: no claim from bees {missing} within "
+            self.get_logger().warning(f"step {step}: no claim from bees {missing} within "
                                       f"{self.claim_timeout} s; settling without them")
-        n_bees = self.scenario.n_bees
+        for bee in sorted(set(got) - claimers):  # the window is what may claim
+            self.rejections(bee, "a claim the window does not name", f"step {step}")
         orphan_ids = np.asarray(w.orphans, dtype=np.int64)  # by slot, -1 where empty
-        scores = scores_by_slot(orphan_ids, n_bees,
-                                ((bee, flowers, values) for bee, (flowers, values) in got.items()))
-        active = np.zeros(n_bees, dtype=bool)
-        active[[int(b) for b in w.active if int(b) < n_bees]] = True
-        winners = resolve_claims(scores, active, orphan_ids >= 0, self.cfg.retask.adopt_threshold)
+        heard = ((bee, flowers, values) for bee, (flowers, values) in got.items()
+                 if bee in claimers)
+        scores = scores_by_slot(orphan_ids, self.n_bees, heard)
+        active = np.zeros(self.n_bees, dtype=bool)
+        active[[int(b) for b in w.active if int(b) < self.n_bees]] = True
+        winners = resolve_claims(scores, active, orphan_ids >= 0, self.threshold)
         won = adoptions(orphan_ids, winners)
-        self.pub_assign.publish(OrphanAssignment(step=w.step, flowers=[f for f, _ in won],
-                                                 bees=[b for _, b in won]))
-        for flower, _ in won:
-            self.orphans.pop(flower, None)
-        if won:
-            self.publish_orphans(w.step + 1)
-        self.claims = {s: c for s, c in self.claims.items() if s > w.step}
+        self.pub_assign.publish(self.sign.own(OrphanAssignment(
+            step=step, flowers=[f for f, _ in won], bees=[b for _, b in won],
+            rejected=self.rejections.count)))
+        self.last_step = step
+        self.claims = {s: c for s, c in self.claims.items() if s > step}
         self.window = None
 
     def tick(self) -> None:
         if self.window is not None and time.monotonic() > self.window_deadline:
             self.try_settle(force=True)  # a claimer went silent: settle what we have
+        self.report_rejections()
+
+    def report_rejections(self) -> None:
+        """A new rejection count goes to the world (for its summary) at most twice a second,
+        as an empty assignment of a step it has already applied."""
+        now = time.monotonic()
+        if (self.rejections.count == self.reported or self.world_step < 0
+                or now - self.reported_at < 0.5):
+            return
+        self.reported, self.reported_at = self.rejections.count, now
+        self.pub_assign.publish(self.sign.own(OrphanAssignment(
+            step=self.world_step, rejected=self.rejections.count)))
 
 
 def main(argv: list[str] | None = None) -> int:
+    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     parser = argparse.ArgumentParser(prog="retask", description="The bee_sim retask node.")
     parser.add_argument("--claim-timeout", type=float, default=0.5,
                         help="how long to wait for a claimer's claim (s)")
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0)
-    args = parser.parse_args(argv)
+    parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--key-file", default=None, metavar="PATH",
+                        help="the retask key file, from the world's --key-dir (--no-spawn)")
+    args = parser.parse_args(own)
 
     def body() -> int:
-        rclpy.init()
-        node = RetaskNode(args.claim_timeout)
+        try:
+            if args.key_fd is not None:
+                creds = read_fd(args.key_fd)
+            elif args.key_file is not None:
+                creds = read_key_file(args.key_file)
+            else:
+                raise CredentialsError("no credentials: pass --key-file <key-dir>/retask.key "
+                                       "(the world's --key-dir, with --no-spawn)")
+            if creds.role != "retask":
+                raise CredentialsError(f"the credentials are for {creds.role}, not retask")
+        except CredentialsError as exc:
+            print(f"retask: error: {exc}", file=sys.stderr)
+            return 2
+        rclpy.init(args=["retask", *ros_args])
+        node = RetaskNode(creds, args.claim_timeout)
+
         def world_gone() -> bool:
             silent = time.monotonic() - node.world_last_seen
             return node.world.gone or (node.started and silent > args.world_timeout)
-        return follow_world(node, "retask", world_gone, joined=lambda: node.scenario is not None,
+        return follow_world(node, "retask", world_gone, joined=lambda: node.joined,
                             startup_timeout=args.startup_timeout, on_tick=node.tick)
 
     return run_main(body)

@@ -19,6 +19,7 @@ from bee_sim.core import World
 from bee_sim.core.claims import resolve_claims, scores_by_slot, winners_by_slot
 
 from . import topics
+from .auth import Signer
 from .node_util import log, spin_until
 from .validation import Inbox, Rejections
 
@@ -28,18 +29,21 @@ class ClaimSettlement:
     observation, NO_WINNER where none."""
 
     def __init__(self, world: World, inbox: Inbox, publish: Callable[[topics.Topic, Any], None],
-                 reject: Rejections, claim_timeout: float, threshold: float):
+                 reject: Rejections, claim_timeout: float, threshold: float, signer: Signer):
         self.world, self.inbox, self.publish, self.reject = world, inbox, publish, reject
+        self.signer = signer
         self.claim_timeout, self.threshold = claim_timeout, threshold
         self.retask_silent_logged = False
+        self.claimers: set[int] = set()
 
     def settle(self, executor, step: int, claimers: list[int]) -> np.ndarray:
         """Ask the retask node; whatever it says is checked against the core's context."""
         w = self.world
+        self.claimers = set(claimers)
         active, listed = w.claim_context()
-        self.publish(topics.CLAIM_WINDOW, ClaimWindow(
+        self.publish(topics.CLAIM_WINDOW, self.signer.to_retask(ClaimWindow(
             step=step, orphans=[int(f) for f in w.obs.orphan_ids[0]],
-            active=[int(i) for i in np.flatnonzero(active[0])], claimers=claimers))
+            active=[int(i) for i in np.flatnonzero(active[0])], claimers=claimers)))
         spin_until(executor, lambda: self.inbox.assignment is not None, self.claim_timeout,
                    tick=0.001)
         if self.inbox.assignment is None:
@@ -70,6 +74,7 @@ class ClaimSettlement:
     def settle_here(self, active: np.ndarray, listed: np.ndarray) -> np.ndarray:
         """The retask node's rule, applied to the claims the world heard this step."""
         w = self.world
-        heard = ((bee, c.flowers, c.scores) for bee, c in self.inbox.claims.items())
+        heard = ((bee, c.flowers, c.scores) for bee, c in self.inbox.claims.items()
+                 if bee in self.claimers)
         scores = scores_by_slot(w.obs.orphan_ids[0], w.N, heard)
         return resolve_claims(scores[None], active, listed, self.threshold)

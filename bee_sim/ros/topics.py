@@ -20,7 +20,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-PREFIX = "/bee_sim"
+PREFIX = "/bee_sim"  # the contract's names; nodes use them relative (`Topic.relative`)
 LEASE = Duration(seconds=1.0)  # a silent peer is reported within a second
 
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -66,14 +66,20 @@ class Topic:
     def msg_class(self) -> Any:
         return msg_class(self.type)
 
+    @property
+    def relative(self) -> str:
+        """The name as nodes use it: relative, so a namespace (`--ros-args -r __ns:=/run_a`)
+        moves a whole run. Recordings keep the contract's name, whatever the namespace."""
+        return self.name.lstrip("/")
+
 
 SCENARIO = Topic(f"{PREFIX}/scenario", "bee_interfaces/msg/Scenario", LATCHED,
-                 "world", "agents, retask, recorders")
+                 "world", "retask, recorders")
 HELLO = Topic(f"{PREFIX}/hello", "bee_interfaces/msg/AgentHello", SIGNALS, "agents", "world")
 FAILURES = Topic(f"{PREFIX}/failures", "bee_interfaces/msg/FailureEvent", EVENTS,
-                 "world", "retask, recorders")
+                 "world", "recorders, observers")
 ORPHANS = Topic(f"{PREFIX}/orphans", "bee_interfaces/msg/OrphanList", LATCHED,
-                "retask", "observers, recorders")
+                "world", "agents, recorders")
 CLAIMS = Topic(f"{PREFIX}/claims", "bee_interfaces/msg/OrphanClaim", SIGNALS,
                "agents", "retask")
 CLAIM_WINDOW = Topic(f"{PREFIX}/claim_window", "bee_interfaces/msg/ClaimWindow", SIGNALS,
@@ -83,9 +89,14 @@ ASSIGNMENTS = Topic(f"{PREFIX}/assignments", "bee_interfaces/msg/OrphanAssignmen
 SUMMARY = Topic(f"{PREFIX}/summary", "bee_interfaces/msg/EpisodeSummary", LATCHED,
                 "world", "anyone")
 STEPS = Topic(f"{PREFIX}/steps", "bee_interfaces/msg/StepRecord", STREAM,
-              "world", "recorders, replay")
+              "world", "retask, recorders, replay")
 MARKERS = Topic(f"{PREFIX}/markers", "visualization_msgs/msg/MarkerArray", VIEW,
                 "world", "RViz, Foxglove")
+
+
+def brief(bee: int) -> Topic:
+    return Topic(f"{PREFIX}/bee_{bee}/brief", "bee_interfaces/msg/BeeBrief", LATCHED,
+                 "world", f"agent {bee}")
 
 
 def observation(bee: int) -> Topic:
@@ -102,5 +113,5 @@ def all_topics(n_bees: int) -> list[Topic]:
     """Every topic of an episode with n_bees bees, as the recorder writes them."""
     shared = [SCENARIO, HELLO, FAILURES, ORPHANS, CLAIMS, CLAIM_WINDOW, ASSIGNMENTS, STEPS,
               SUMMARY, MARKERS]
-    per_bee = [t for i in range(n_bees) for t in (observation(i), action(i))]
+    per_bee = [t for i in range(n_bees) for t in (brief(i), observation(i), action(i))]
     return shared + per_bee

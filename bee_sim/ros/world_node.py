@@ -9,7 +9,11 @@ the retask node (the protocol: docs/ros.md). The node only wires the parts that 
 - `lockstep`: the steps (observations out, actions in, apply, after);
 - `record_hook` and `markers`: the MCAP recording and the grid markers;
 - `processes`: the agents and the retask node it spawns (unless `--no-spawn`) and reaps on
-  success, on Ctrl-C and on error.
+  success, on Ctrl-C and on error;
+- `auth`: the run's identity and keys; every message out is signed, every one in checked.
+
+Each agent gets only what it needs (its brief: the rules, its start, its task set), never the
+scenario with its pre-sampled failure steps.
 """
 
 from __future__ import annotations
@@ -35,65 +39,89 @@ from bee_sim.policies import make_policy
 from bee_sim.render import GifRecorder
 
 from . import topics
-from .convert import scenario_to_msg, summary_msg
+from .auth import Credentials, RunKeys, Signer, write_key_files
+from .convert import brief_msg, scenario_to_msg, summary_msg
 from .lockstep import Lockstep
 from .markers import Markers
-from .node_util import log, make_executor, sigterm_as_interrupt
+from .node_util import (
+    forwarded_ros_args,
+    log,
+    make_executor,
+    parameter_overrides,
+    sigterm_as_interrupt,
+    split_ros_args,
+)
 from .peers import Peers
-from .processes import Children, ros2_run
+from .processes import Children
 from .record_hook import RecordHook
 from .settlement import ClaimSettlement
 from .validation import Inbox, Rejections
+
+# node parameters (`--ros-args -p seed:=3`), each the same as its command-line option
+PARAMETERS = {"seed": int, "horizon": int, "policy": str, "rate": float, "config": str}
 
 
 class WorldNode(Node):
     """The world's publishers and subscriptions, wired to the parts of the episode."""
 
     def __init__(self, world: World, cfg: Config, policy: str, record: Path | None,
-                 step_timeout: float, lost_timeout: float, claim_timeout: float):
+                 step_timeout: float, lost_timeout: float, claim_timeout: float,
+                 credentials: Credentials, exited=lambda bee: False):
         super().__init__("world")
-        self.world, self.policy = world, policy
+        self.world, self.cfg, self.policy = world, cfg, policy
+        self.sign = Signer(credentials)
         n = world.N
         self.record = RecordHook(record, n)
         self.pubs = {}
         for topic in (topics.SCENARIO, topics.FAILURES, topics.CLAIM_WINDOW, topics.STEPS,
-                      topics.SUMMARY, topics.MARKERS, *(topics.observation(i) for i in range(n))):
-            self.pubs[topic.name] = self.create_publisher(topic.msg_class(), topic.name, topic.qos)
-        self.peers = Peers(n, lost_timeout)
+                      topics.SUMMARY, topics.MARKERS, topics.ORPHANS,
+                      *(topics.observation(i) for i in range(n)),
+                      *(topics.brief(i) for i in range(n))):
+            self.pubs[topic.name] = self.create_publisher(topic.msg_class(), topic.relative,
+                                                          topic.qos)
+        self.peers = Peers(n, lost_timeout, exited)
         self.rejections = Rejections(self.get_logger().warning)
-        self.inbox = Inbox(world, self.peers, self.record, self.rejections)
+        self.inbox = Inbox(world, self.peers, self.record, self.rejections, credentials)
         settlement = ClaimSettlement(world, self.inbox, self.publish, self.rejections,
-                                     claim_timeout, cfg.retask.adopt_threshold)
+                                     claim_timeout, cfg.retask.adopt_threshold, self.sign)
         self.lockstep = Lockstep(world, self.inbox, self.peers, settlement, self.publish,
-                                 Markers(self.publish, self.get_clock()), step_timeout)
+                                 Markers(self.publish, self.get_clock()), step_timeout,
+                                 self.sign)
         for i in range(n):
             t = topics.action(i)
             self.create_subscription(
-                t.msg_class(), t.name, lambda msg, i=i: self.inbox.on_action(i, msg), t.qos,
+                t.msg_class(), t.relative, lambda msg, i=i: self.inbox.on_action(i, msg), t.qos,
                 event_callbacks=SubscriptionEventCallbacks(
                     liveliness=self.peers.liveliness[i].on_change))
         for topic, callback in ((topics.ASSIGNMENTS, self.inbox.on_assignment),
                                 (topics.HELLO, self.inbox.on_hello),
-                                (topics.CLAIMS, self.inbox.on_claim),
-                                (topics.ORPHANS, self.inbox.on_orphans)):
-            self.create_subscription(topic.msg_class(), topic.name, callback, topic.qos)
-        self.scenario_msg: Any = None
+                                (topics.CLAIMS, self.inbox.on_claim)):
+            self.create_subscription(topic.msg_class(), topic.relative, callback, topic.qos)
+        self.latched: list[tuple[topics.Topic, Any]] = []
 
     def publish(self, topic: topics.Topic, msg: Any) -> None:
         """Publish on one of the world's topics, and record it."""
         self.pubs[topic.name].publish(msg)
         self.record(topic.name, msg)
 
-    def announce(self, scenario_msg: Any) -> None:
-        """The latched scenario: what every agent and the retask node build their rules from."""
-        self.scenario_msg = scenario_msg
-        self.publish(topics.SCENARIO, scenario_msg)
+    def announce(self) -> None:
+        """The latched scenario (for the retask node and recorders) and each agent's brief."""
+        w = self.world
+        self.latched = [(topics.SCENARIO, self.sign.run(
+            scenario_to_msg(w.scenarios[0], self.cfg, self.policy)))]
+        self.latched += [(topics.brief(i), self.sign.to_bee(
+            brief_msg(w.scenarios[0], self.cfg, self.policy, i), i)) for i in range(w.N)]
+        for topic, msg in self.latched:
+            self.publish(topic, msg)
 
     def wait_for_peers(self, executor, spawned: bool, timeout: float) -> None:
-        """Until every agent and the retask node said hello; the scenario goes out again every
-        second meanwhile (not recorded twice), for peers that joined before discovery."""
-        self.peers.wait(executor, timeout, spawned, relatch=lambda: self.pubs[
-            topics.SCENARIO.name].publish(self.scenario_msg))
+        """Until every agent and the retask node said hello; the scenario and the briefs go
+        out again every second meanwhile (not recorded twice), for peers that joined before
+        discovery."""
+        def relatch() -> None:
+            for topic, msg in self.latched:
+                self.pubs[topic.name].publish(msg)
+        self.peers.wait(executor, timeout, spawned, relatch=relatch)
 
     @property
     def late(self) -> int:
@@ -101,20 +129,41 @@ class WorldNode(Node):
 
     @property
     def rejected(self) -> int:
-        return self.rejections.count
+        """Rejected here, and by the agents and the retask node as they last said."""
+        return self.rejections.count + self.inbox.rejected_elsewhere
 
-    def finish(self, complete: bool) -> dict[str, Any]:
-        """The summary out and into the recording, the recording closed; the summary JSON."""
+    def outcome(self, interrupted: bool) -> str:
+        """"complete" only for an episode that ran to its end with no bee lost to a fault."""
+        if interrupted:
+            return f"interrupted at step {self.world.t} of {self.world.horizon}"
+        lost = sorted(self.lockstep.lost)
+        if lost:
+            return f"bees {lost} lost: their agents stopped answering"
+        return "complete"
+
+    def finish(self, interrupted: bool) -> dict[str, Any]:
+        """The summary out and into the recording, the recording closed; the summary JSON.
+        Agents still playing are told the episode is over, so they exit at once."""
         score = self.world.score(0)
+        outcome = self.outcome(interrupted)
+        complete = outcome == "complete"
         msg = summary_msg(score, self.world.scenarios[0].seed, self.policy, complete,
-                          self.late, self.rejected)
+                          self.late, self.rejected, outcome, self.rejections.foreign)
+        msg.run = self.sign.c.run
         if self.context.ok():
+            for i in map(int, (self.world.alive[0]).nonzero()[0]):
+                self.lockstep.tell_ended(i, "over")
             self.publish(topics.SUMMARY, msg)
         else:  # shut down from outside: nothing goes out any more, the recording still has it
             self.record(topics.SUMMARY.name, msg)
         self.record.close()
-        return {"score": score.to_dict(), "complete": complete, "late_actions": self.late,
-                "rejected_messages": self.rejected, **self.lockstep.played()}
+        return {"score": score.to_dict(), "complete": complete, "outcome": outcome,
+                "late_actions": self.late, "rejected_messages": self.rejected,
+                "rejected_by": {"world": self.rejections.count,
+                                "agents": list(self.inbox.rejected_by_agents),
+                                "retask": self.inbox.rejected_by_retask},
+                "foreign_messages": self.rejections.foreign, "run": self.sign.c.run,
+                **self.lockstep.played()}
 
 
 # ---------------------------------------------------------------------- the process
@@ -139,23 +188,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="longest wait for the retask node's answer (s)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="longest wait for every agent and the retask node (s)")
+    p.add_argument("--run", default=None, metavar="ID",
+                   help="the run's id (default: a random one); messages of other runs are "
+                        "ignored")
+    p.add_argument("--key-dir", default=None, metavar="DIR",
+                   help="with --no-spawn: where the agents' key files go (default "
+                        "runs/keys/<run>)")
     p.add_argument("--summary-json", default=None, help="also write the final score as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
-def _play(node: WorldNode, args: argparse.Namespace, cfg: Config, children: Children,
-          record: Path | None) -> None:
-    """Start-up, the episode, and what it prints: the process's way to success."""
+def _play(node: WorldNode, args: argparse.Namespace, children: Children, record: Path | None,
+          keys: RunKeys, ros_args: list[str]) -> dict[str, Any]:
+    """Start-up, the episode, and what it prints: the process's way to an outcome."""
     world = node.world
     executor = make_executor(node)
-    node.announce(scenario_to_msg(world.scenarios[0], cfg, args.policy))
-    if not args.no_spawn:
-        children.spawn(ros2_run("retask"))
+    node.announce()
+    if args.no_spawn:
+        folder = write_key_files(Path(args.key_dir or f"runs/keys/{keys.run}"), keys)
+        log("world", f"run {keys.run}: key files in {folder}/ (start each agent with "
+                     f"--key-file {folder}/bee_<i>.key, the retask node with "
+                     f"--key-file {folder}/retask.key)")
+    else:
+        forward = forwarded_ros_args(ros_args)
+        children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
         for i in range(world.N):
-            children.spawn(ros2_run("agent", "--bee", str(i)))
-    log("world", f"seed {args.seed}: {world.N} bees, {world.M} flowers, T={world.horizon}, "
-                 f"policy {args.policy}; waiting for {world.N} agents and the retask node")
+            children.spawn("agent", "--bee", str(i), credentials=keys.for_bee(i),
+                           ros_args=forward, bee=i)
+    log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
+                 f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
+                 f"the retask node")
     node.wait_for_peers(executor, not args.no_spawn, args.startup_timeout)
     log("world", "every agent is ready; the episode starts")
     node.peers.start_clock()
@@ -163,12 +226,14 @@ def _play(node: WorldNode, args: argparse.Namespace, cfg: Config, children: Chil
     t0 = time.monotonic()
     node.lockstep.run(executor, args.rate, not args.quiet, frames)
     wall = time.monotonic() - t0
-    result = node.finish(complete=True)
+    result = node.finish(interrupted=False)
     s = world.score(0)
     print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {world.N} agent processes, "
           f"{s.steps} steps in {wall:.1f} s ({s.steps / max(wall, 1e-9):.0f} steps/s)")
     print(s.summary())
-    print(f"service     {node.late} late actions, {node.rejected} rejected messages")
+    print(f"service     {node.late} late actions, {node.rejected} rejected messages, "
+          f"{node.rejections.foreign} of other runs ignored")
+    print(f"outcome     {result['outcome']}")
     if record is not None:
         print(f"recorded    {record}")
     if frames is not None:
@@ -176,36 +241,49 @@ def _play(node: WorldNode, args: argparse.Namespace, cfg: Config, children: Chil
     if args.summary_json:
         result["wall_s"] = wall
         Path(args.summary_json).write_text(json.dumps(result))
+    return result
+
+
+def _apply_parameters(args: argparse.Namespace) -> None:
+    """`--ros-args -p name:=value` for the world node, over the command-line options."""
+    for name, value in parameter_overrides("world", PARAMETERS).items():
+        setattr(args, name, value)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Exit 0 after a whole episode, 130 on Ctrl-C, SIGTERM or an external shutdown (the
-    summary says `complete = false`), 1 when peers never came, 2 on a bad config or policy."""
-    args = build_parser().parse_args(argv)
-    try:
-        cfg = config_from_args(args)
-        make_policy(args.policy, cfg)  # an unknown policy fails here, before any process starts
-    except (ConfigError, ValueError) as exc:
-        print(f"world: error: {exc}", file=sys.stderr)
-        return 2
-    world = World(cfg, [generate(cfg, args.seed)])
-    record = None if args.no_record else Path(
-        args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}.mcap")
-
+    """Exit 0 after a complete episode; 3 when it ran but bees were lost to silent agents (the
+    summary says which); 130 on Ctrl-C, SIGTERM or an external shutdown (`complete = false`);
+    1 when peers never came; 2 on a bad config, parameter or policy."""
+    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
+    args = build_parser().parse_args(own)
     sigterm_as_interrupt()
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # we clean up on Ctrl-C
+    rclpy.init(args=["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     children = Children()
     node = None
     code = 1
     try:
+        try:
+            if ros_args:
+                _apply_parameters(args)
+            cfg = config_from_args(args)
+            make_policy(args.policy, cfg)  # an unknown policy fails here, before any process
+        except (ConfigError, ValueError) as exc:
+            print(f"world: error: {exc}", file=sys.stderr)
+            return 2
+        world = World(cfg, [generate(cfg, args.seed)])
+        record = None if args.no_record else Path(
+            args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}.mcap")
+        keys = RunKeys.draw(world.N, run=args.run)
         node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_timeout,
-                         args.claim_timeout)
-        _play(node, args, cfg, children, record)
-        code = 0
+                         args.claim_timeout, keys.for_world(), exited=children.exited)
+        result = _play(node, args, children, record, keys, ros_args)
+        code = 0 if result["complete"] else 3
+        if code:
+            log("world", f"the episode is not complete: {result['outcome']}")
     except (KeyboardInterrupt, ExternalShutdownException):
         log("world", "interrupted: closing the recording and stopping the agents")
         if node is not None:
-            node.finish(complete=False)
+            node.finish(interrupted=True)
         code = 130
     except (TimeoutError, FileNotFoundError) as exc:
         log("world", f"error: {exc}")

@@ -9,6 +9,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Scenario.msg"
   "msg/AgentHello.msg"
   "msg/BeeObservation.msg"
+  "msg/BeeBrief.msg"
   "msg/BeeAction.msg"
   "msg/FailureEvent.msg"
   "msg/OrphanList.msg"

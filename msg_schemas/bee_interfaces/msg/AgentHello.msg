@@ -5,3 +5,5 @@ uint32 bee            # the agent's bee (0 for the retask node)
 int32 pid
 string host
 string policy
+string run            # the run this message belongs to (bee_sim.ros.auth)
+uint8[] mac           # HMAC-SHA256 over every other field, with the key of the bee (the retask node's own key for role retask)

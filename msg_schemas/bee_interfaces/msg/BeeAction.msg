@@ -6,3 +6,6 @@ uint32 bee
 int32 action          # 0 DO_NOTHING, 1 GROOM_OFFLOAD, 2 GROOM_RECHARGE, 3 + k HARVEST slot k
 int32 flower          # the flower in slot k for a harvest, else -1
 bool claimed          # this bee sent an OrphanClaim for this step
+uint32 rejected       # messages this agent has rejected so far (counted in the summary)
+string run            # the run this message belongs to (bee_sim.ros.auth)
+uint8[] mac           # HMAC-SHA256 over every other field, with the key of the bee

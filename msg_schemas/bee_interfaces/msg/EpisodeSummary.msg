@@ -1,7 +1,7 @@
 # The score of a finished (or interrupted) episode, and what the service saw.
 uint64 seed
 uint32 steps
-bool complete              # false when the episode was interrupted
+bool complete              # true only when the episode ran to its end with no bee lost to a fault
 string policy
 float64 pollen
 float64 pollen_available
@@ -17,3 +17,6 @@ uint32 invalid_actions     # allowed by the protocol, not by the rules: done as 
 uint32 late_actions        # missed the step deadline: done as DO_NOTHING
 uint32 rejected_messages   # malformed, stale or spoofed: never applied
 string score_json          # bee_sim.core.Score as JSON, every field
+string outcome             # "complete", or what went wrong (interrupted, bees lost, ...)
+uint32 foreign_messages    # messages of another run heard in this run's topics: ignored
+string run

@@ -6,3 +6,5 @@ bool[] acted             # per bee: active at this step
 int32[] adopted_flowers  # orphans given away at the end of this step (the retask node's
 int32[] adopted_bees     # winners; one whose task set is full drops it and is counted)
 float64[] rewards        # per bee, eq. 11
+string run            # the run this message belongs to (bee_sim.ros.auth)
+uint8[] mac           # HMAC-SHA256 over every other field, with the key of the run
