@@ -72,17 +72,17 @@ NO_MARKERS = ("import sys; from visualization_msgs.msg import MarkerArray; "
 # --------------------------------------------------------------------------- ping-pong roles
 
 def observation_like_default():
-    """A BeeObservation with the default config's array sizes (K=24 tasks, O=16 orphans)."""
+    """A BeeObservation with the default config's array sizes (K tasks; the orphan list has
+    its own topic, which changes only when a bee fails)."""
     cfg = load_config(None)
-    K, n_orphans = cfg.env.max_tasks, cfg.env.max_orphans
+    K = cfg.env.max_tasks
     n_bee, n_flower = len(BeeFeature), len(FlowerFeature)
     rng = np.random.default_rng(0)
     f32 = lambda n: array.array("f", rng.random(n, dtype=np.float32).tobytes())
     i32 = lambda n: array.array("i", np.arange(n, dtype=np.int32).tobytes())
     u8 = lambda n: array.array("B", np.ones(n, dtype=np.uint8).tobytes())
     return BeeObservation(step=0, bee=0, bee_state=f32(n_bee), task_ids=i32(K),
-                          tasks=f32(K * n_flower), task_mask=u8(K), orphan_ids=i32(n_orphans),
-                          orphans=f32(n_orphans * n_flower), orphan_mask=u8(n_orphans),
+                          tasks=f32(K * n_flower), task_mask=u8(K),
                           action_mask=u8(n_actions(K)), resend=False)
 
 

@@ -49,7 +49,8 @@ case "$cmd" in
   demo)
     ensure_env; ensure_build
     mkdir -p out
-    exec ros2 run bee_sim world --record out/run.mcap --render out/episode.gif "$@" ;;
+    rm -rf out/run
+    exec ros2 run bee_sim world --record out/run --render out/episode.gif "$@" ;;
   test)
     ensure_env; ensure_build
     exec python -m pytest -q tests "$@" ;;

@@ -163,13 +163,31 @@ def netns_env() -> dict[str, str]:
     return env
 
 
-def start_agents(net: Net, env: dict, logs: Path, *extra: str) -> list[subprocess.Popen]:
+def key_files(folder: Path, timeout: float = 30) -> Path:
+    """The world's key folder once it is whole (the retask node's file is written last)."""
+    deadline = time.monotonic() + timeout
+    while not (folder / "retask.key").exists():
+        assert time.monotonic() < deadline, f"the world wrote no key files in {folder}"
+        time.sleep(0.1)
+    return folder
+
+
+def start_retask(net: Net, env: dict, keys: Path, *extra: str, stderr) -> subprocess.Popen:
+    return net.popen(net.world_ns, ["ros2", "run", "bee_sim", "retask", "--key-file",
+                                    str(key_files(keys) / "retask.key"), *extra], env,
+                     stderr=stderr)
+
+
+def start_agents(net: Net, env: dict, logs: Path, keys: Path,
+                 *extra: str) -> list[subprocess.Popen]:
+    """Each agent on its host, with its own key file (copied there by hand, in real life)."""
     procs = []
     for h, bees in AGENT_HOSTS.items():
         for i in bees:
             with open(logs / f"agent{i}.log", "w") as log:
-                procs.append(net.popen(net.hosts[h], ["ros2", "run", "bee_sim", "agent", "--bee",
-                                                      str(i), *extra], env, stderr=log))
+                procs.append(net.popen(net.hosts[h], [
+                    "ros2", "run", "bee_sim", "agent", "--key-file",
+                    str(key_files(keys) / f"bee_{i}.key"), *extra], env, stderr=log))
     return procs
 
 
@@ -192,13 +210,14 @@ def test_episode_across_namespaces_equals_in_process(net, tmp_path):
     env = netns_env()
     summary = tmp_path / "summary.json"
     before = {h: net.packets(h) for h in AGENT_HOSTS}
+    keys = tmp_path / "keys"
     world = net.popen(net.world_ns, world_cmd(
         "--no-spawn", "--config", PRESET, "--seed", str(SEED), "--horizon", str(HORIZON),
-        "--no-record", "--quiet", "--startup-timeout", "30", "--summary-json", str(summary)),
-        env, stderr=subprocess.PIPE, text=True)
+        "--no-record", "--quiet", "--startup-timeout", "30", "--summary-json", str(summary),
+        "--key-dir", str(keys)), env, stderr=subprocess.PIPE, text=True)
     with open(tmp_path / "retask.log", "w") as log:
-        net.popen(net.world_ns, ["ros2", "run", "bee_sim", "retask"], env, stderr=log)
-    agents = start_agents(net, env, tmp_path)
+        start_retask(net, env, keys, stderr=log)
+    agents = start_agents(net, env, tmp_path, keys)
     try:
         _, stderr = world.communicate(timeout=45)
     except subprocess.TimeoutExpired:
@@ -228,12 +247,13 @@ def test_with_the_links_down_the_world_gets_no_agents(net, tmp_path):
     net.set_hosts_link("down")
     try:
         env = netns_env()
+        keys = tmp_path / "keys"
         world = net.popen(net.world_ns, world_cmd(
             "--no-spawn", "--config", PRESET, "--seed", str(SEED), "--no-record", "--quiet",
-            "--startup-timeout", "8"), env, stderr=subprocess.PIPE, text=True)
-        net.popen(net.world_ns, ["ros2", "run", "bee_sim", "retask", "--startup-timeout", "15"],
-                  env, stderr=subprocess.DEVNULL)
-        agents = start_agents(net, env, tmp_path, "--startup-timeout", "15")
+            "--startup-timeout", "8", "--key-dir", str(keys)), env, stderr=subprocess.PIPE,
+            text=True)
+        start_retask(net, env, keys, "--startup-timeout", "15", stderr=subprocess.DEVNULL)
+        agents = start_agents(net, env, tmp_path, keys, "--startup-timeout", "15")
         t0 = time.monotonic()
         _, stderr = world.communicate(timeout=30)
         assert world.returncode == 1, stderr[-3000:]

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,3 +186,17 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
         assert result["score"] == expected.score.to_dict()  # the same rule, the same claims
     finally:
         stop(proc)
+
+
+def test_the_readme_path_source_install_setup_bash_alone_runs_and_records(tmp_path):
+    """No venv on PATH, no AMENT_PREFIX_PATH: only `source install/setup.bash`, as the README's
+    by-hand set-up ends. The recording needs the wheels' .msg files (visualization_msgs)."""
+    root = Path(__file__).resolve().parents[1]
+    env = {"HOME": os.environ.get("HOME", "/root"), "PATH": "/usr/bin:/bin",
+           "ROS_DOMAIN_ID": ros_env()["ROS_DOMAIN_ID"]}
+    bag = tmp_path / "run"
+    out = subprocess.run(["bash", "-c", f"source {root}/install/setup.bash && ros2 run bee_sim "
+                                        f"world --config tiny --horizon 20 --quiet --record {bag}"],
+                         env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert read_recording(bag).summary().complete

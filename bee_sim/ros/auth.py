@@ -12,6 +12,7 @@ applied.
 
 from __future__ import annotations
 
+import array
 import hmac
 import json
 import os
@@ -120,17 +121,19 @@ def read_fd(fd: int) -> Credentials:
 
 
 def write_key_files(folder: Path, keys: RunKeys) -> Path:
-    """One 0600 file per agent (`bee_<i>.key`) and one for the retask node (`retask.key`), in
-    a 0700 folder, for processes the world does not start itself."""
+    """One 0600 file per agent (`bee_<i>.key`) and one for the retask node (`retask.key`,
+    written last), in a 0700 folder, for processes the world does not start itself. Each file
+    appears whole (written aside, then renamed)."""
     folder.mkdir(parents=True, exist_ok=True, mode=0o700)
     os.chmod(folder, 0o700)
     items = [(f"bee_{i}.key", keys.for_bee(i)) for i in range(len(keys.bee_keys))]
     for name, creds in [*items, ("retask.key", keys.for_retask())]:
-        path = folder / name
-        path.unlink(missing_ok=True)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        aside = folder / f".{name}.new"
+        aside.unlink(missing_ok=True)
+        fd = os.open(aside, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "w") as f:
             f.write(creds.to_json())
+        os.replace(aside, folder / name)
     return folder
 
 
@@ -213,7 +216,7 @@ def mac_of(msg: Any, key: bytes) -> bytes:
 def sign(msg: Any, run: str, key: bytes) -> Any:
     """Stamp the message with the run and its MAC; returns it."""
     msg.run = run
-    msg.mac = mac_of(msg, key)
+    msg.mac = array.array("B", mac_of(msg, key))  # an array: the setter checks no elements
     return msg
 
 

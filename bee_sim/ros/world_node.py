@@ -172,8 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="world", description="Run one bee_sim episode over ROS 2.")
     add_config_arguments(p, horizon=True, seed=7)
     p.add_argument("--policy", default="greedy", help="the agents' policy (default greedy)")
-    p.add_argument("--record", default=None, metavar="RUN.mcap",
-                   help="MCAP file to record to (default runs/<seed>-<time>.mcap)")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="the rosbag2 bag (a folder: metadata.yaml and the MCAP file) to record "
+                        "to (default runs/<seed>-<time>)")
     p.add_argument("--no-record", action="store_true", help="do not record")
     p.add_argument("--render", default=None, metavar="OUT.gif", help="also draw the episode")
     p.add_argument("--no-spawn", action="store_true",
@@ -272,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         world = World(cfg, [generate(cfg, args.seed)])
         record = None if args.no_record else Path(
-            args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}.mcap")
+            args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}")
         keys = RunKeys.draw(world.N, run=args.run)
         node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_timeout,
                          args.claim_timeout, keys.for_world(), exited=children.exited)
