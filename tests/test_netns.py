@@ -227,6 +227,7 @@ def test_episode_across_namespaces_equals_in_process(net, tmp_path):
     assert world.returncode == 0, (f"world exited {world.returncode}:\n{stderr[-3000:]}\n"
                                    f"{tails(tmp_path)}")
     result = json.loads(summary.read_text())
+    assert not keys.exists(), "the run's key files outlived it"
 
     cfg = load_config(PRESET, [f"env.horizon={HORIZON}"])
     expected = run_episode(cfg, make_policy("greedy", cfg, SEED), seed=SEED)

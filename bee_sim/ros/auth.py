@@ -137,6 +137,18 @@ def write_key_files(folder: Path, keys: RunKeys) -> Path:
     return folder
 
 
+def remove_key_files(folder: Path, keys: RunKeys) -> None:
+    """The run's key files, once the run is over (its keys open nothing any more); the folder
+    too when nothing else is left in it."""
+    for i in range(len(keys.bee_keys)):
+        (folder / f"bee_{i}.key").unlink(missing_ok=True)
+    (folder / "retask.key").unlink(missing_ok=True)
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # not empty: not only ours
+
+
 def read_key_file(path: str | os.PathLike) -> Credentials:
     """Credentials from a key file; refused when other users could read it."""
     p = Path(path)

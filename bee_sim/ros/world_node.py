@@ -39,7 +39,7 @@ from bee_sim.policies import make_policy
 from bee_sim.render import GifRecorder
 
 from . import topics
-from .auth import Credentials, RunKeys, Signer, write_key_files
+from .auth import Credentials, RunKeys, Signer, remove_key_files, write_key_files
 from .convert import brief_msg, scenario_to_msg, summary_msg
 from .lockstep import Lockstep
 from .markers import Markers
@@ -207,7 +207,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     executor = make_executor(node)
     node.announce()
     if args.no_spawn:
-        folder = write_key_files(Path(args.key_dir or f"runs/keys/{keys.run}"), keys)
+        folder = write_key_files(key_folder(args, keys), keys)
         log("world", f"run {keys.run}: key files in {folder}/ (start each agent with "
                      f"--key-file {folder}/bee_<i>.key, the retask node with "
                      f"--key-file {folder}/retask.key)")
@@ -243,6 +243,10 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
         result["wall_s"] = wall
         Path(args.summary_json).write_text(json.dumps(result))
     return result
+
+
+def key_folder(args: argparse.Namespace, keys: RunKeys) -> Path:
+    return Path(args.key_dir or f"runs/keys/{keys.run}")
 
 
 def _apply_parameters(args: argparse.Namespace) -> None:
@@ -293,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         code = 1
     finally:
         children.reap()
+        if node is not None and args.no_spawn:
+            remove_key_files(key_folder(args, keys), keys)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
