@@ -176,7 +176,7 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_line(proc, "the episode starts", 60)
-        retask = next(p for p in children_of(proc.pid) if "bee_sim retask" in cmdline(p))
+        retask = next(p for p in children_of(proc.pid) if "/retask " in cmdline(p))
         os.kill(retask, signal.SIGKILL)
         wait_for_line(proc, "settles claims itself", 30)
         assert proc.wait(timeout=60) == 0
@@ -195,8 +195,8 @@ def test_the_readme_path_source_install_setup_bash_alone_runs_and_records(tmp_pa
     env = {"HOME": os.environ.get("HOME", "/root"), "PATH": "/usr/bin:/bin",
            "ROS_DOMAIN_ID": ros_env()["ROS_DOMAIN_ID"]}
     bag = tmp_path / "run"
-    out = subprocess.run(["bash", "-c", f"source {root}/install/setup.bash && ros2 run bee_sim "
-                                        f"world --config tiny --horizon 20 --quiet --record {bag}"],
-                         env=env, capture_output=True, text=True, timeout=120, check=False)
+    script = (f"source {root}/install/setup.bash && ros2 run bee_sim world --config tiny "
+              f"--horizon 20 --quiet --record {bag}")
+    out = subprocess.run(["bash", "-c", script], env=env, capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     assert read_recording(bag).summary().complete

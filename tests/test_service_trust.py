@@ -54,9 +54,12 @@ while time.monotonic() < end:
     if run is None:
         continue
     if graph is None and s > 20:  # who subscribes to what, from the ROS graph
-        graph = {f"bee_{i}": sorted(name for name, _ in
-                                    node.get_subscriber_names_and_types_by_node(f"bee_{i}", "/"))
-                 for i in range(4)}
+        try:
+            graph = {f"bee_{i}": sorted(
+                name for name, _ in node.get_subscriber_names_and_types_by_node(f"bee_{i}", "/"))
+                for i in range(4)}
+        except Exception:  # a node not discovered yet: ask again
+            graph = None
     for msg in (BeeAction(step=s, bee=2, action=0, flower=-1, run=run),              # no MAC
                 BeeAction(step=s, bee=2, action=0, flower=-1, run=run, mac=forged),  # forged
                 OrphanClaim(step=s + 1, bee=0, flowers=[0, 1], scores=[1e9, 1e9], run=run,
@@ -225,3 +228,11 @@ def test_a_world_whose_agents_all_die_does_not_claim_success(tmp_path):
         stop(proc)
     result = json.loads(summary.read_text())
     assert not result["complete"] and result["outcome"].startswith("bees [0, 1, 2, 3] lost")
+
+
+def test_an_unknown_node_parameter_is_one_line():
+    out = subprocess.run(world_cmd("--ros-args", "-p", "sead:=3"), env=ros_env(),
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines()[-1] == (
+        "world: error: unknown parameter 'sead' (known: seed, horizon, policy, rate, config)")
