@@ -197,6 +197,7 @@ def test_the_readme_path_source_install_setup_bash_alone_runs_and_records(tmp_pa
     bag = tmp_path / "run"
     script = (f"source {root}/install/setup.bash && ros2 run bee_sim world --config tiny "
               f"--horizon 20 --quiet --record {bag}")
-    out = subprocess.run(["bash", "-c", script], env=env, capture_output=True, text=True, timeout=120, check=False)
+    out = subprocess.run(["bash", "-c", script], env=env, capture_output=True, text=True,
+                         timeout=120, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     assert read_recording(bag).summary().complete
