@@ -2,7 +2,7 @@
 
     scripts/dev.sh bench bench_service [--horizon 500] [--seed 7]
 
-Three runs, one after the other: in the ROS_DOMAIN_ID of the environment if one is set (the
+Four runs, one after the other: in the ROS_DOMAIN_ID of the environment if one is set (the
 runs take turns, so they never meet), else each in a domain of its own that this bench picks:
 
 1. service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
@@ -13,7 +13,9 @@ runs take turns, so they never meet), else each in a domain of its own that this
 2. service_no_markers: the same world with `bee_sim.ros.markers.grid_markers` patched, in
    this bench's launcher only, to return an empty MarkerArray: how much of the step the
    markers cost.
-3. pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes a
+3. service_learned: the same world with `--policy hdrl`, the shipped learned policy (ONNX
+   Runtime in each agent process): what a learned agent costs the lockstep.
+4. pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes a
    real bee_interfaces/BeeObservation, filled to the default config's sizes, on each peer's topic
    and waits for all 10 peers to answer with a BeeAction. Same QoS (topics.LOCKSTEP), same
    executor style (EventsExecutor driven by spin_once), same number of steps.
@@ -24,7 +26,11 @@ processes, the step is bounded by that total over the number of cores, so the CP
 explains most of the latency ratio. RSS is sampled every 0.2 s during the timed steps, and PSS
 is read once at the end (shared libraries counted once).
 
-The goal: the service's per-step p50 within 2x of the ping-pong's (`goal_met`).
+The goals (issue 12), each a ratio to its peer measured in the same run: the service with
+greedy agents at >= 0.85x the ping-pong's steps/s with a p99 <= 1.5x the ping-pong's, and the
+service with learned agents at >= 0.5x the service with greedy agents; `goal_met` is all three.
+The service authenticates every message (issue 11): the ping-pong does not, so the ratio
+includes that cost.
 
 Both use Fast DDS shared memory on one host. Anything that deletes /dev/shm/fastrtps_* files
 by pattern while the bench runs breaks its live runs, which then time out with "no hello from
@@ -175,14 +181,14 @@ def run_hub(steps: int, out: str) -> int:
 
 # --------------------------------------------------------------------------- measuring
 
-def domains() -> list[int]:
-    """The ROS domain of each of the three runs: ROS_DOMAIN_ID for all of them if it is set,
-    else three of this bench's own."""
+def domains(n: int = 4) -> list[int]:
+    """The ROS domain of each of the n runs: ROS_DOMAIN_ID for all of them if it is set, else
+    n of this bench's own."""
     given = os.environ.get("ROS_DOMAIN_ID", "").strip()
     if given:
-        return [int(given)] * 3
-    base = 1 + (os.getpid() * 3) % 90
-    return [base, base + 1, base + 2]
+        return [int(given)] * n
+    base = 1 + (os.getpid() * n) % 90
+    return [base + i for i in range(n)]
 
 
 def ros_env(domain: int) -> dict[str, str]:
@@ -424,7 +430,11 @@ def main() -> None:
         result["command_service_no_markers"] = (f"{sys.executable} -c '<world main with "
                                                 f"grid_markers -> empty MarkerArray>' "
                                                 f"{' '.join(world_args)}")
-        pp, hub_cmd, peer_cmd = pingpong(args.horizon, domain[2], tmp)
+        ln, cmd = service("service_learned", ["ros2", "run", "bee_sim", "world", *world_args,
+                                              "--policy", "hdrl"], domain[2], tmp)
+        result.update(ln)
+        result["command_service_learned"] = cmd + " --summary-json <tmp>/service_learned.json"
+        pp, hub_cmd, peer_cmd = pingpong(args.horizon, domain[3], tmp)
         result.update(pp)
         result["command_pingpong_hub"] = hub_cmd + " --out <tmp>/pingpong.json"
         result["command_pingpong_peers"] = peer_cmd
@@ -435,8 +445,18 @@ def main() -> None:
     result["service_overhead_ms_per_step_p50"] = round(s50 - p50, 3)
     result["ratio_service_wall_per_step_over_pingpong"] = round(
         result["pingpong_steps_per_s"] / result["service_steps_per_s"], 2)
-    result["goal"] = "service per-step p50 within 2x of the bare ping-pong p50"
-    result["goal_met"] = bool(s50 <= 2 * p50)
+    result["ratio_service_steps_per_s_over_pingpong"] = round(
+        result["service_steps_per_s"] / result["pingpong_steps_per_s"], 3)
+    result["ratio_learned_steps_per_s_over_service"] = round(
+        result["service_learned_steps_per_s"] / result["service_steps_per_s"], 3)
+    goals = {"service steps/s >= 0.85x the ping-pong's":
+             result["ratio_service_steps_per_s_over_pingpong"] >= 0.85,
+             "service p99 <= 1.5x the ping-pong's":
+             result["ratio_service_p99_over_pingpong_p99"] <= 1.5,
+             "learned agents' steps/s >= 0.5x greedy agents'":
+             result["ratio_learned_steps_per_s_over_service"] >= 0.5}
+    result["goals"] = goals
+    result["goal_met"] = all(goals.values())
     # the markers are published after step_seconds stops the clock (at 10 Hz at most), so
     # their cost is the difference in the untimed part; the p50 difference of these two runs,
     # which differ only in the markers, is this machine's run-to-run noise
