@@ -42,7 +42,7 @@ setup(
         "milp": MILP,
         "study": STUDY,
         "all": [*ROS, *ONNX_EXPORT, *STUDY],
-        "dev": ["pytest", "ruff", "mypy", "types-PyYAML"],
+        "dev": ["pytest", "ruff", "mypy", "types-PyYAML", "rosbags"],  # rosbags: 2nd bag reader
     },
     zip_safe=True,
     maintainer="bee_sim developers",
@@ -65,6 +65,7 @@ setup(
             "retask = bee_sim.ros.retask_node:main",
             "inspect = bee_sim.ros.inspect_main:main",
             "replay = bee_sim.ros.replay_main:main",
+            "recover = bee_sim.ros.recover_main:main",
             "milp = bee_sim.ros.milp_main:main",
         ],
     },

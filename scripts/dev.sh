@@ -49,7 +49,6 @@ case "$cmd" in
   demo)
     ensure_env; ensure_build
     mkdir -p out
-    rm -rf out/run
     exec ros2 run bee_sim world --record out/run --render out/episode.gif "$@" ;;
   test)
     ensure_env; ensure_build

@@ -54,6 +54,8 @@ TIERS: dict[str, tuple[str, ...]] = {
     "test_netns.py": ("ros",),
     "test_recording.py::test_replay_publishes_every_step_record": ("ros",),
     "test_recording.py::test_replay_stops_quietly_on_ctrl_c": ("ros",),
+    "test_recording.py::test_replay_at_rate_0_delivers_every_message": ("ros",),
+    "test_recording.py::test_replay_names_the_messages_nobody_heard": ("ros",),
     "test_learners.py": ("torch",),
     "test_hdrl.py": ("torch",),
     "test_learners_fastpath.py": ("torch",),

@@ -383,7 +383,7 @@ def test_milp_of_a_recording_prints_the_run_as_percent_of_each_variant(tiny, tmp
                                                                       capsys):
     pytest.importorskip("rclpy")
     from bee_sim.ros.milp_main import main as milp_main
-    path = tmp_path / "run.mcap"
+    path = tmp_path / "run"          # a bag directory
     pollen = _record(path, tiny, 3)
     assert milp_main([str(path), "--solver", "highs"]) == 0
     out = capsys.readouterr().out

@@ -94,7 +94,7 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
-    run = tmp_path / "cut.mcap"
+    run = tmp_path / "cut"          # a bag directory
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
                                       "--record", str(run), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
@@ -139,7 +139,7 @@ def test_ros2_run_resolves_through_the_ament_index():
 
 def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
-    run = tmp_path / "run.mcap"
+    run = tmp_path / "run"          # a bag directory
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "100",
                                       "--record", str(run), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)

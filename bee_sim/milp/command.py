@@ -1,6 +1,6 @@
-"""`bee-sim milp` and `ros2 run bee_sim milp RUN.mcap`: solve the MILP baselines of a scenario.
+"""`bee-sim milp` and `ros2 run bee_sim milp RUN`: solve the MILP baselines of a scenario.
 
-    bee-sim milp RUN.mcap [--variants paper,oracle,static] [--solver cbc|highs]
+    bee-sim milp RUN [--variants paper,oracle,static] [--solver cbc|highs]
     bee-sim milp --seed 7 --horizon 1000 [--config all_hard] [--set KEY=VALUE]
     bee-sim milp --variants paper_literal [--literal-capacity overshoot] [--literal-tasks own]
 
@@ -51,7 +51,8 @@ class UnreadableRecordingError(ValueError):
 def add_arguments(parser: argparse.ArgumentParser, recording_required: bool = False) -> None:
     """The options of the milp command (shared by bee-sim and the ros2 executable)."""
     parser.add_argument("recording", nargs=None if recording_required else "?",
-                        help="a bee_sim MCAP recording (its scenario and config are used)")
+                        help="a bee_sim recording, a bag or an older .mcap file (its scenario and "
+                             "config are used)")
     if not recording_required:
         add_config_arguments(parser, horizon=True, seed=7)
     parser.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),

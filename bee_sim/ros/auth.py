@@ -13,6 +13,7 @@ applied.
 from __future__ import annotations
 
 import array
+import contextlib
 import hmac
 import json
 import os
@@ -143,10 +144,8 @@ def remove_key_files(folder: Path, keys: RunKeys) -> None:
     for i in range(len(keys.bee_keys)):
         (folder / f"bee_{i}.key").unlink(missing_ok=True)
     (folder / "retask.key").unlink(missing_ok=True)
-    try:
+    with contextlib.suppress(OSError):  # not empty: not only ours
         folder.rmdir()
-    except OSError:
-        pass  # not empty: not only ours
 
 
 def read_key_file(path: str | os.PathLike) -> Credentials:

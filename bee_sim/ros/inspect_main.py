@@ -1,8 +1,11 @@
-"""`inspect RUN.mcap`: what a recording holds, without ROS running (like `ros2 bag info`).
+"""`inspect RUN`: what a recording holds, without ROS running (like `ros2 bag info`).
 
-Prints the topics with their types and message counts, the duration, the scenario and the
-episode summary. A missing file, a file that is not MCAP, or an MCAP that is not a bee_sim
-recording is one line on stderr and exit status 2.
+RUN is a bag directory, or the bare .mcap file of an older recording. Prints the topics with
+their types and message counts, the duration, the scenario and the episode summary, and in
+one line whether the recording is complete, truncated (a crash cut it: `recover` makes it
+whole) or corrupt inside (which stretches were skipped, and the steps they held). A missing
+path, a file that is not MCAP, or an MCAP that is not a bee_sim recording is one line on
+stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -49,9 +52,13 @@ def _summary_lines(rec: Recording) -> list[str]:
 
 def describe(rec: Recording) -> str:
     """The text `inspect` prints."""
-    total = sum(info.count for info in rec.topics.values())
-    state = "truncated: read up to its last whole chunk" if rec.truncated else "complete"
-    lines = [f"file:      {rec.path} ({state})",
+    total = rec.message_count
+    where = (f"bag:       {rec.path} ({', '.join(f.name for f in rec.files)})" if rec.is_bag
+             else f"file:      {rec.path}")
+    state = rec.state()
+    if rec.truncated or rec.corrupt_chunks:
+        state += f" (`ros2 run bee_sim recover {rec.path}` rewrites it whole)"
+    lines = [where, f"state:     {state}",
              f"duration:  {rec.duration_ns / 1e9:.3f} s, {total} messages",
              "topics:"]
     width = max(len(name) for name in rec.topics)
@@ -64,7 +71,8 @@ def describe(rec: Recording) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="inspect", description=__doc__.splitlines()[0])
-    parser.add_argument("recording", help="an .mcap file written by the bee_sim recorder")
+    parser.add_argument("recording", help="a bag directory (or an older .mcap file) written "
+                                          "by the bee_sim recorder")
     args = parser.parse_args(argv)
     try:
         print(describe(read_recording(args.recording)))

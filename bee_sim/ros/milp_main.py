@@ -1,4 +1,4 @@
-"""`ros2 run bee_sim milp RUN.mcap`: the MILP baselines of a recorded run's scenario.
+"""`ros2 run bee_sim milp RUN`: the MILP baselines of a recorded run's scenario.
 
 Rebuilds the scenario and the config from the recording (bee_sim.ros.recorded_run), solves
 the chosen variants (paper, oracle, static; docs/milp.md) with the MILP command

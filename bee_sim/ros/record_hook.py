@@ -1,7 +1,8 @@
-"""The world's recorder hook: every message the world publishes or hears goes to one MCAP file.
+"""The world's recorder hook: every message the world publishes or hears goes to one bag.
 
-The file is what `ros2 bag record -s mcap` would write of the episode's topics
-(bee_sim.ros.recording); without a path (`--no-record`) the hook does nothing.
+The bag is what `ros2 bag record -s mcap` would write of the episode's topics: a directory
+with metadata.yaml and one MCAP file (bee_sim.ros.recording, bee_sim.ros.bag; a path ending in
+`.mcap` is refused with one line). Without a path (`--no-record`) the hook does nothing.
 """
 
 from __future__ import annotations
@@ -15,13 +16,15 @@ from .recording import Recorder
 
 
 class RecordHook:
-    """`hook(topic_name, msg)` records one message, stamped now; `close()` ends the file."""
+    """`hook(topic_name, msg)` records one message, stamped now; `close()` ends the bag.
+
+    `path` is the bag directory; raises RecordingError (one line) if it cannot be one.
+    """
 
     def __init__(self, path: Path | None, n_bees: int):
         self.path = path
         self._recorder: Recorder | None = None
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
             self._recorder = Recorder(path, topics.all_topics(n_bees))
 
     def __call__(self, topic_name: str, msg: Any) -> None:
@@ -29,6 +32,7 @@ class RecordHook:
             self._recorder.write(topic_name, msg, time.time_ns())
 
     def close(self) -> None:
-        """Write the footer; safe to call twice, and a no-op without a recording."""
+        """Write the footer and the final metadata.yaml; safe to call twice, and a no-op
+        without a recording."""
         if self._recorder is not None:
             self._recorder.close()

@@ -1,12 +1,12 @@
 """A recorded run as the MILP command and the study take it: its scenario, its config and
 what it scored.
 
-`load_run(path) -> (scenario, config, recorded run or None)` reads a bee_sim MCAP recording
-(bee_sim.ros.recording); the recorded run is None when the recording was cut before its
-summary. It is the `load_run` that `ros2 run bee_sim milp` and bee_sim.cli hand to the MILP
-command and the study (bee_sim.milp.command.LoadRun), which sit below this layer and cannot
-read a recording themselves. A missing or unreadable file raises `RecordedRunError`, one
-line that names it.
+`load_run(path) -> (scenario, config, recorded run or None)` reads a bee_sim recording, a bag
+directory or an older bare .mcap file (bee_sim.ros.recording); the recorded run is None when
+the recording was cut before its summary. It is the `load_run` that `ros2 run bee_sim milp`
+and bee_sim.cli hand to the MILP command and the study (bee_sim.milp.command.LoadRun), which
+sit below this layer and cannot read a recording themselves. A missing or unreadable file
+raises `RecordedRunError`, one line that names it.
 """
 
 from __future__ import annotations

@@ -1,14 +1,17 @@
-"""Episode recordings as rosbag2-compatible MCAP files, and a reader that survives a crash.
+"""Episode recordings as rosbag2 bags (MCAP storage), and a reader that survives a crash.
 
-`Recorder` writes what `ros2 bag record -s mcap` would: profile "ros2", one "ros2msg" schema
+`Recorder` writes what `ros2 bag record -s mcap` (Jazzy) would: a bag directory with
+metadata.yaml (bee_sim.ros.bag) and one MCAP file with profile "ros2", one "ros2msg" schema
 per type (the .msg text with its dependencies appended), "cdr" channels carrying the topic's
-offered QoS as rosbag2's YAML, and rclpy's own CDR bytes. Chunks are small and go straight to
-the OS when they close, and the scenario and the summary close their chunk at once, so a
-SIGKILLed run keeps its scenario and every finished chunk.
+offered QoS as rosbag2's YAML and its type hash, and rclpy's own CDR bytes. Chunks are small
+and go straight to the OS when they close, and the scenario and the summary close their chunk
+at once, so a SIGKILLed run keeps its scenario and every finished chunk.
 
-`read_recording` walks the file record by record with each record's length prefix, so a cut
-file is read up to its last whole chunk (`truncated=True`) instead of failing; a file that is
-not a bee_sim recording raises `RecordingError` with one line that names it.
+`read_recording` opens a bag directory or a bare .mcap file (recordings from before bags) and
+walks each file record by record (bee_sim.ros.mcap_scan): a cut file is read up to its last
+whole chunk (`truncated`), a corrupt chunk in the middle is skipped and reading goes on after
+it (`corrupt_chunks`); a file that is not a bee_sim recording raises `RecordingError` with one
+line that names it. docs/recordings.md describes the layout and the guarantees.
 """
 
 from __future__ import annotations
@@ -16,23 +19,19 @@ from __future__ import annotations
 import io
 import os
 import re
-import struct
 import threading
 import time
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
-from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
+from mcap.records import Channel, Message
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
-from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
+from mcap.writer import CompressionType, Writer
 from rclpy.duration import Duration
 from rclpy.qos import (
     DurabilityPolicy,
@@ -47,10 +46,24 @@ from bee_sim.config import Config
 from bee_sim.core import Scenario
 
 from . import topics as contract
+from .bag import (
+    BagError,
+    TopicCount,
+    bag_files,
+    bag_info,
+    mcap_name,
+    prepare_bag_dir,
+    read_metadata,
+    type_hash,
+    write_metadata,
+)
 from .convert import scenario_from_msg
+from .mcap_scan import Damage, NotMcapError, Scan, walk
 from .topics import Topic
 
 __all__ = [
+    "CorruptChunk",
+    "McapOut",
     "Recorder",
     "Recording",
     "RecordingError",
@@ -167,7 +180,7 @@ def qos_from_yaml(text: str) -> QoSProfile | None:
         return None
 
 
-_PER_BEE = re.compile(rf"^{re.escape(contract.PREFIX)}/bee_(\d+)/(observation|action)$")
+_PER_BEE = re.compile(rf"^{re.escape(contract.PREFIX)}/bee_(\d+)/\w+$")
 _SHARED = {t.name: t for t in contract.all_topics(0)}
 
 
@@ -177,7 +190,8 @@ def contract_topic(name: str) -> Topic | None:
         return _SHARED[name]
     m = _PER_BEE.match(name)
     if m:
-        return getattr(contract, m.group(2))(int(m.group(1)))
+        per_bee = {t.name: t for t in contract.all_topics(int(m.group(1)) + 1)}
+        return per_bee.get(name)
     return None
 
 
@@ -202,43 +216,126 @@ class _WriteThrough:
     def flush(self) -> None:
         pass
 
+    def sync(self) -> None:
+        os.fsync(self._raw.fileno())
+
     def close(self) -> None:
         self._raw.close()
 
 
-class Recorder:
-    """Writes messages of the given topics to one MCAP file; thread-safe.
+class McapOut:
+    """One MCAP file written as rosbag2's MCAP storage writes it: profile "ros2", "ros2msg"
+    schemas, "cdr" channels with `offered_qos_profiles` and `topic_type_hash`, and at the end
+    a "rosbag2" metadata record holding the bag's metadata. Not thread-safe (Recorder locks).
 
-    `write(topic, msg)` takes a message object or CDR bytes (e.g. from a raw subscription).
-    The scenario and the summary close their chunk at once (see the module docstring).
+    `Recorder` writes through it, and `recover` rewrites a damaged file with it, keeping
+    each channel's schema and metadata as they were.
+    """
+
+    def __init__(self, path: Path, chunk_size: int = 64 * 1024):
+        self.path = path
+        self._file = _WriteThrough(path)
+        self._writer = Writer(self._file, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile=Profile.ROS2, library=LIBRARY)
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
+        self._channels: dict[int, TopicCount] = {}
+        self._written = False
+        self.start_ns = self.end_ns = 0
+
+    def add_channel(self, topic: str, schema_name: str, schema_data: bytes,
+                    metadata: dict[str, str], schema_encoding: str = SchemaEncoding.ROS2,
+                    message_encoding: str = MessageEncoding.CDR) -> int:
+        """Register a channel (and its schema, once); returns its id for `write`."""
+        key = (schema_name, schema_encoding, schema_data)
+        if key not in self._schemas:
+            self._schemas[key] = self._writer.register_schema(
+                name=schema_name, encoding=schema_encoding, data=schema_data) \
+                if schema_name else 0          # 0: a schemaless channel, as MCAP allows
+        cid = self._writer.register_channel(topic=topic, message_encoding=message_encoding,
+                                            schema_id=self._schemas[key], metadata=metadata)
+        self._channels[cid] = TopicCount(topic, schema_name,
+                                         metadata.get("offered_qos_profiles", ""),
+                                         metadata.get("topic_type_hash", ""), 0)
+        return cid
+
+    def write(self, channel_id: int, data: bytes, log_time: int, publish_time: int,
+              sequence: int) -> None:
+        """Add one message; the chunk goes to disk when it is full or on `flush`."""
+        self._writer.add_message(channel_id=channel_id, log_time=log_time,
+                                 publish_time=publish_time, data=data, sequence=sequence)
+        info = self._channels[channel_id]
+        self._channels[channel_id] = info._replace(count=info.count + 1)
+        first, self._written = not self._written, True
+        self.start_ns = log_time if first else min(self.start_ns, log_time)
+        self.end_ns = log_time if first else max(self.end_ns, log_time)
+
+    def flush(self) -> None:
+        """Close the open chunk now, so what was written survives a crash."""
+        self._writer.flush()
+
+    def info(self) -> dict[str, Any]:
+        """The bag metadata (`rosbag2_bagfile_information`) of what is written so far."""
+        return bag_info(self.path.name, self._channels.values(), self.start_ns, self.end_ns)
+
+    def finish(self, name: str | None = None) -> dict[str, Any]:
+        """Write the last chunk, the rosbag2 metadata record, the summary and the footer,
+        sync and close; returns the bag metadata. `name`: the file name the metadata gives
+        (a rewrite goes to a temporary file that is renamed after)."""
+        info = bag_info(name or self.path.name, self._channels.values(), self.start_ns,
+                        self.end_ns)
+        try:
+            self._writer.add_metadata("rosbag2", {
+                "serialized_metadata": yaml.safe_dump(info, sort_keys=False),
+                "ROS_DISTRO": info["ros_distro"]})
+            self._writer.finish()
+            self._file.sync()
+        finally:
+            self._file.close()
+        return info
+
+    def abandon(self) -> None:
+        """Close the file as it is (a rewrite that failed; the caller removes it)."""
+        self._file.close()
+
+
+def _bag_error(exc: BagError) -> RecordingError:
+    return RecordingError(str(exc))
+
+
+class Recorder:
+    """Writes messages of the given topics to a rosbag2 bag directory; thread-safe.
+
+    `path` is the bag directory (bee_sim.ros.bag: `.mcap` is refused, an older bag there is
+    replaced); it gets `<name>_0.mcap` and a metadata.yaml, written at once (so a crash-cut
+    bag has one: `recover` brings its counts up to date) and again by `close` with the final
+    counts. `write(topic, msg)` takes a message object or CDR bytes (e.g. from a raw
+    subscription). The scenario and the summary close their chunk at once (see the module
+    docstring).
     """
 
     def __init__(self, path: str | os.PathLike, topics: Iterable[Topic],
                  chunk_size: int = 64 * 1024):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = _WriteThrough(self.path)
-        self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
-        self._writer.start(profile=Profile.ROS2, library=LIBRARY)
+        try:
+            self.path = prepare_bag_dir(path)
+        except BagError as exc:
+            raise _bag_error(exc) from None
+        self.mcap_path = self.path / mcap_name(self.path)
+        self._out = McapOut(self.mcap_path, chunk_size)
         self._lock = threading.Lock()
         self._closed = False
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
-        schemas: dict[str, int] = {}
         for topic in topics:
             if topic.name in self._channels:
                 continue
-            if topic.type not in schemas:
-                schemas[topic.type] = self._writer.register_schema(
-                    name=topic.type, encoding=SchemaEncoding.ROS2,
-                    data=ros2msg_definition(topic.type).encode())
-            self._channels[topic.name] = self._writer.register_channel(
-                topic=topic.name, message_encoding=MessageEncoding.CDR,
-                schema_id=schemas[topic.type],
-                metadata={"offered_qos_profiles": qos_to_yaml(topic.qos)})
+            self._channels[topic.name] = self._out.add_channel(
+                topic.name, topic.type, ros2msg_definition(topic.type).encode(),
+                {"offered_qos_profiles": qos_to_yaml(topic.qos),
+                 "topic_type_hash": type_hash(topic.type)})
             self._sequence[topic.name] = 0
         self._flush_after = _FLUSH_AFTER & set(self._channels)
+        write_metadata(self.path, self._out.info())
 
     def write(self, topic_name: str, msg: Any, stamp_ns: int | None = None) -> None:
         """Record one message at `stamp_ns` (default: now, in ns since the epoch)."""
@@ -250,29 +347,26 @@ class Recorder:
                 raise RuntimeError(f"{self.path}: the recorder is closed")
             if topic_name not in self._channels:
                 raise KeyError(f"{topic_name} is not one of the recorded topics")
-            self._writer.add_message(channel_id=self._channels[topic_name], log_time=stamp,
-                                     publish_time=stamp, data=data,
-                                     sequence=self._sequence[topic_name])
+            self._out.write(self._channels[topic_name], data, stamp, stamp,
+                            self._sequence[topic_name])
             self._sequence[topic_name] += 1
             if topic_name in self._flush_after:
-                self._writer.flush()
+                self._out.flush()
 
     def flush(self) -> None:
         """Close the open chunk now, so what was written survives a crash."""
         with self._lock:
             if not self._closed:
-                self._writer.flush()
+                self._out.flush()
 
     def close(self) -> None:
-        """Write the last chunk, the summary and the footer; safe to call twice."""
+        """Write the last chunk, the summary and the footer, then metadata.yaml with the
+        final counts; safe to call twice."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-            try:
-                self._writer.finish()
-            finally:
-                self._file.close()
+            write_metadata(self.path, self._out.finish())
 
     def __enter__(self) -> Recorder:
         return self
@@ -288,110 +382,129 @@ class TopicInfo(NamedTuple):
     count: int
 
 
-@dataclass
-class _Scan:
-    """What one pass over the file found."""
-    profile: str | None = None
-    channels: dict[int, Channel] = field(default_factory=dict)
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    truncated: bool = False
+@dataclass(frozen=True)
+class CorruptChunk:
+    """A corrupt stretch of a recording that the reader skipped (bee_sim.ros.mcap_scan).
+
+    `steps`: the first and last step whose StepRecord it took with it, judged from the
+    StepRecords around it (the last is None when no StepRecord or summary follows it);
+    None if it held none.
+    """
+    file: Path
+    offset: int
+    length: int
+    reason: str
+    steps: tuple[int, int | None] | None
+
+    def describe(self) -> str:
+        """One phrase: where, why, and which steps went with it."""
+        if self.steps is None:
+            lost = "no step records lost"
+        elif self.steps[1] is None:
+            lost = f"step records from {self.steps[0]} on lost"
+        elif self.steps[0] == self.steps[1]:
+            lost = f"step record {self.steps[0]} lost"
+        else:
+            lost = f"step records {self.steps[0]}-{self.steps[1]} lost"
+        return (f"{self.length} bytes at offset {self.offset} of {self.file.name} "
+                f"({self.reason}; {lost})")
 
 
-def _records(path: Path, scan: _Scan) -> Iterator[Message]:
-    """Messages of the file in order; schemas, channels and whether the file was cut go to
-    `scan`. Each record is read only once its whole length is there and a chunk only if its
-    CRC holds, so a cut (or a torn last chunk) ends the walk cleanly."""
-    with open(path, "rb") as f:
-        size = os.fstat(f.fileno()).st_size
-        if f.read(MAGIC_SIZE) != MCAP0_MAGIC:
-            raise RecordingError(f"{path}: not an MCAP file")
-        while True:
-            head = f.read(9)
-            if len(head) < 9:
-                scan.truncated = True
-                return
-            opcode, length = struct.unpack("<BQ", head)
-            if length > size - f.tell():
-                scan.truncated = True
-                return
-            body = f.read(length)
-            stream = ReadDataStream(io.BytesIO(body))
-            try:
-                if opcode == Opcode.HEADER:
-                    scan.profile = Header.read(stream).profile
-                elif opcode == Opcode.FOOTER:
-                    Footer.read(stream)
-                    scan.truncated = f.read(MAGIC_SIZE) != MCAP0_MAGIC
-                    return
-                elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-                    yield from _take([_read_one(opcode, stream, length)], scan)
-                elif opcode == Opcode.CHUNK:
-                    records = breakup_chunk(Chunk.read(stream), validate_crc=True)
-                    yield from _take(records, scan)
-            except RecordingError:
-                raise
-            except Exception:  # noqa: BLE001 - a damaged record: keep what came before it
-                scan.truncated = True
-                return
-
-
-def _read_one(opcode: int, stream: ReadDataStream, length: int) -> Any:
-    if opcode == Opcode.SCHEMA:
-        return Schema.read(stream)
-    if opcode == Opcode.CHANNEL:
-        return Channel.read(stream)
-    return Message.read(stream, length)
-
-
-def _take(records: list, scan: _Scan) -> Iterator[Message]:
-    for r in records:
-        if isinstance(r, Schema):
-            scan.schemas[r.id] = r
-        elif isinstance(r, Channel):
-            scan.channels[r.id] = r
-        elif isinstance(r, Message):
-            yield r
+def _lost(prev: int, nxt: int | None) -> tuple[int, int | None] | None:
+    """The steps between the last StepRecord before a corrupt stretch and the next one."""
+    if nxt is None:
+        return (prev + 1, None)
+    return (prev + 1, nxt - 1) if nxt - 1 >= prev + 1 else None
 
 
 class Recording:
-    """A bee_sim recording read with `read_recording`; messages are streamed from the file."""
+    """A bee_sim recording read with `read_recording`; messages are streamed from its files.
 
-    def __init__(self, path: Path):
-        self.path = path
-        scan = _Scan()
-        counts: dict[int, int] = {}
+    `path` is the bag directory (or the bare .mcap file of an older recording), `files` its
+    MCAP files in order. `truncated`: a file ends early (a crash cut it; `dropped_bytes` were
+    after its last whole record). `corrupt_chunks`: corrupt stretches in the middle that were
+    skipped, reading on after each (bee_sim.ros.mcap_scan). `scans`: what the walk found in
+    each file (its channels, schemas, how it ended), in the order of `files`.
+    """
+
+    def __init__(self, path: Path, files: list[Path], metadata: dict[str, Any] | None = None):
+        self.path, self.files, self.metadata = path, files, metadata
         self.start_ns = self.end_ns = 0
         self._scenario_msg = self._summary_msg = None
-        first = True
-        for m in _records(path, scan):
-            counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
-            self.start_ns = m.log_time if first else min(self.start_ns, m.log_time)
-            self.end_ns = m.log_time if first else max(self.end_ns, m.log_time)
-            first = False
-            topic = scan.channels[m.channel_id].topic if m.channel_id in scan.channels else ""
-            if topic == contract.SCENARIO.name and self._scenario_msg is None:
-                self._scenario_msg = m.data
-            elif topic == contract.SUMMARY.name:
-                self._summary_msg = m.data
-        self._scan = scan
-        self.truncated = scan.truncated
-        self.profile = scan.profile
-        self._channel_types = {c.id: self._type_of(c) for c in scan.channels.values()}
+        self.scans: list[Scan] = []
+        self.corrupt_chunks: list[CorruptChunk] = []
+        self._damaged: list[tuple[Path, Damage, int]] = []   # awaiting the next step record
+        self._last_step, self._stamped = -1, False
+        counts = [self._read(file) for file in files]
+        summary = self.summary()
+        self._settle(None if summary is None else int(summary.steps))
+        self.truncated = any(s.truncated for s in self.scans)
+        self.dropped_bytes = sum(s.dropped for s in self.scans)
+        self.profile = self.scans[0].profile if self.scans else None
         self.topics: dict[str, TopicInfo] = {}
-        for c in scan.channels.values():
-            prev = self.topics.get(c.topic, TopicInfo(self._channel_types[c.id], 0))
-            self.topics[c.topic] = TopicInfo(prev.type, prev.count + counts.get(c.id, 0))
+        for scan, per_channel in zip(self.scans, counts, strict=True):
+            for c in scan.channels.values():
+                prev = self.topics.get(c.topic, TopicInfo(self._type_of(scan, c), 0))
+                self.topics[c.topic] = prev._replace(count=prev.count + per_channel.get(c.id, 0))
         if contract.SCENARIO.name not in self.topics:
             hint = " (or it was cut before its first chunk)" if self.truncated else ""
             raise RecordingError(f"{path}: not a bee_sim recording: no "
                                  f"{contract.SCENARIO.name} channel{hint}")
 
-    def _type_of(self, channel: Channel) -> str:
-        schema = self._scan.schemas.get(channel.schema_id)
+    def _read(self, file: Path) -> dict[int, int]:
+        """One pass over one file; returns its message count per channel id."""
+        scan, per_channel = Scan(), {}
+        self.scans.append(scan)
+        for m in walk(file, scan):
+            if isinstance(m, Damage):
+                self._damaged.append((file, m, self._last_step))
+            elif m.channel_id in scan.channels:
+                per_channel[m.channel_id] = per_channel.get(m.channel_id, 0) + 1
+                self._note(scan.channels[m.channel_id].topic, m)
+        return per_channel
+
+    def _note(self, topic: str, m: Message) -> None:
+        """Keep what the reader needs of a message: times, scenario, summary, step."""
+        stamped, self._stamped = self._stamped, True
+        self.start_ns = min(self.start_ns, m.log_time) if stamped else m.log_time
+        self.end_ns = max(self.end_ns, m.log_time) if stamped else m.log_time
+        if topic == contract.SCENARIO.name and self._scenario_msg is None:
+            self._scenario_msg = m.data
+        elif topic == contract.SUMMARY.name:
+            self._summary_msg = m.data
+        elif topic == contract.STEPS.name:
+            self._last_step = self._step_of(m.data, self._last_step)
+            self._settle(self._last_step)
+
+    @staticmethod
+    def _step_of(data: bytes, default: int) -> int:
+        try:
+            return int(deserialize_message(data, contract.STEPS.msg_class()).step)
+        except Exception:  # noqa: BLE001 - a StepRecord of another version: no step known
+            return default
+
+    def _settle(self, next_step: int | None) -> None:
+        """Give the corrupt stretches seen since the last step record their lost steps."""
+        for file, d, prev in self._damaged:
+            self.corrupt_chunks.append(CorruptChunk(file, d.offset, d.length, d.reason,
+                                                    _lost(prev, next_step)))
+        self._damaged.clear()
+
+    @staticmethod
+    def _type_of(scan: Scan, channel: Channel) -> str:
+        schema = scan.schemas.get(channel.schema_id)
         if schema is not None and schema.name:
             return schema.name
         known = contract_topic(channel.topic)
         return known.type if known else "?"
+
+    @property
+    def is_bag(self) -> bool:
+        return self.path.is_dir()
+
+    @property
+    def message_count(self) -> int:
+        return sum(info.count for info in self.topics.values())
 
     @property
     def duration_ns(self) -> int:
@@ -401,14 +514,22 @@ class Recording:
     def qos_profiles(self) -> dict[str, str]:
         """topic -> the recorded `offered_qos_profiles` YAML."""
         return {c.topic: c.metadata.get("offered_qos_profiles", "")
-                for c in self._scan.channels.values()}
+                for scan in self.scans for c in scan.channels.values()}
+
+    def file_messages(self) -> Iterator[tuple[Path, Scan, Message]]:
+        """(file, its scan, message record) of every message read, in file order: the raw
+        records, for rewriting a file (`recover`). The scans are the first pass's, so each
+        channel and schema is known before its first message."""
+        for file, first_pass in zip(self.files, self.scans, strict=True):
+            for m in walk(file, Scan()):
+                if isinstance(m, Message):
+                    yield file, first_pass, m
 
     def raw_messages(self, topics: Iterable[str] | None = None
                      ) -> Iterator[tuple[str, bytes, int]]:
-        """(topic, CDR bytes, log_time_ns) in file order, up to the same cut as the scan."""
+        """(topic, CDR bytes, log_time_ns) in file order, skipping what the scan skipped."""
         wanted = None if topics is None else set(topics)
-        scan = _Scan()
-        for m in _records(self.path, scan):
+        for _, scan, m in self.file_messages():
             channel = scan.channels.get(m.channel_id)
             if channel is None or channel.message_encoding != MessageEncoding.CDR:
                 continue
@@ -448,14 +569,42 @@ class Recording:
             return None
         return deserialize_message(self._summary_msg, contract.SUMMARY.msg_class())
 
+    def state(self) -> str:
+        """One line: complete, or truncated and/or which corrupt stretches were skipped."""
+        parts = []
+        if self.truncated:
+            parts.append(f"truncated: read up to its last whole chunk ({self.dropped_bytes} "
+                         f"bytes after it dropped)")
+        if self.corrupt_chunks:
+            n = len(self.corrupt_chunks)
+            parts.append(f"corrupt: {n} stretch{'es' if n > 1 else ''} skipped, reading on "
+                         f"after {'each' if n > 1 else 'it'}: "
+                         + "; ".join(c.describe() for c in self.corrupt_chunks))
+        return " | ".join(parts) if parts else "complete"
+
+
+def _files_of(p: Path) -> tuple[list[Path], dict[str, Any] | None]:
+    if p.is_dir():
+        info = read_metadata(p)
+        try:
+            return bag_files(p, info), info
+        except BagError as exc:
+            raise _bag_error(exc) from None
+    if p.is_file():
+        return [p], None
+    raise RecordingError(f"{p}: {'not a file or a directory' if p.exists() else 'no such file'}")
+
 
 def read_recording(path: str | os.PathLike) -> Recording:
-    """Open a recording; raises RecordingError (one line, naming the file) if it is missing,
-    not MCAP, or not a bee_sim recording."""
+    """Open a recording: a bag directory, or a bare .mcap file (recordings from before bags).
+    Raises RecordingError (one line, naming the path) if it is missing, not MCAP, or not a
+    bee_sim recording; a file that ends early or is corrupt inside reads as far as it can
+    (`Recording.truncated`, `Recording.corrupt_chunks`)."""
     p = Path(path)
-    if not p.is_file():
-        raise RecordingError(f"{p}: {'not a file' if p.exists() else 'no such file'}")
+    files, info = _files_of(p)
     try:
-        return Recording(p)
+        return Recording(p, files, info)
+    except NotMcapError as exc:
+        raise RecordingError(f"{exc}: not an MCAP file") from None
     except OSError as exc:
         raise RecordingError(f"{p}: {exc.strerror or exc}") from exc

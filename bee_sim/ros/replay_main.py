@@ -1,10 +1,18 @@
-"""`replay RUN.mcap`: play a recording back on ROS 2, or re-run it through the core to a GIF.
+"""`replay RUN`: play a recording back on ROS 2, or re-run it through the core to a GIF.
 
-    replay RUN.mcap [--rate R] [--topics T ...] [--loop] [--wait-subscribers S]
-    replay RUN.mcap --render OUT.gif [--render-every N]
+    replay RUN [--rate R] [--topics T ...] [--loop] [--wait-subscribers S]
+    replay RUN --render OUT.gif [--render-every N]
 
-Playing is `ros2 bag play`: one publisher per recorded topic, with the contract's QoS, sending
-the recorded CDR bytes with the recorded spacing divided by R (R=0: as fast as possible).
+RUN is a bag directory, or the bare .mcap file of an older recording. Playing is `ros2 bag
+play`: one publisher per recorded topic, with the contract's reliability, durability and
+liveliness, sending the recorded CDR bytes with the recorded spacing divided by R (R=0: as
+fast as the subscribers acknowledge). No message is dropped silently at any rate: each topic is
+paced on its subscribers' acknowledgements (`PacedPublisher`), so a reliable subscriber that
+keeps up gets every message; messages that found no subscriber, and acknowledgements that did
+not come, are reported. What replay cannot see is a subscriber's own queue: one that keeps
+only its last N messages and falls behind by more than 3N/4 of them still loses some, and at
+rate 0 replay says so (docs/recordings.md).
+
 Rendering publishes nothing: the StepRecords are re-applied to a `World` built from the
 recorded scenario, so the GIF shows what the core computes, and the final score is checked
 against the recorded summary. Errors are one line on stderr and exit status 2; a score that
@@ -25,7 +33,8 @@ import numpy as np
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import QoSProfile
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
 
 from bee_sim.core import World
 from bee_sim.core.claims import winners_by_slot
@@ -165,9 +174,91 @@ def _sleep_until(when: float, tick: float = 0.05) -> bool:
         time.sleep(min(left, tick))
 
 
+ACK_TIMEOUT = 5.0   # seconds a subscriber may take to acknowledge a window of messages
+
+
+def ack_window(qos: QoSProfile) -> int:
+    """How many messages of a topic may be out unacknowledged: a quarter of its keep-last
+    depth (at least 1).
+
+    A subscriber's queue depth does not travel in DDS discovery, so the topic's own (the
+    contract's) stands for it. A quarter leaves a subscriber with that queue three quarters
+    of it to fall behind by: an acknowledged message is in its queue, not yet taken by its
+    callback. (Half was measured to lose a few messages to a starved subscriber; a quarter
+    lost none and plays a 3,400-message run in about 3.5 s.)
+    """
+    if qos.history == HistoryPolicy.KEEP_ALL:
+        return 100
+    return max(1, int(qos.depth) // 4)
+
+
+class PacedPublisher:
+    """A publisher that paces itself on its subscribers' acknowledgements, so a burst
+    (--rate 0) pushes no message out of a queue before it is delivered: a keep-last
+    writer drops the oldest message it holds, a keep-last reader the oldest not taken.
+
+    Once `window` messages are out unacknowledged, the next publish first waits for every
+    matched reliable subscription to acknowledge them (`wait_for_all_acked`). It counts the
+    messages that went to no subscriber and the waits that timed out, for `play` to report.
+    """
+
+    def __init__(self, node: Node, topic: str, msg_class: Any, qos: QoSProfile):
+        self.topic = topic
+        self.window = ack_window(qos)
+        # a writer history of exactly one window: Fast DDS asks for acknowledgements as its
+        # history fills, so the wait is a round trip, not its periodic heartbeat (3 s)
+        self.pub = node.create_publisher(msg_class, topic, QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self.window, reliability=qos.reliability,
+            durability=qos.durability, deadline=qos.deadline, lifespan=qos.lifespan,
+            liveliness=qos.liveliness,
+            liveliness_lease_duration=qos.liveliness_lease_duration))
+        self.unacked = self.to_nobody = self.timeouts = self.sent = 0
+
+    def publish(self, data: bytes) -> None:
+        if self.pub.get_subscription_count() == 0:
+            self.to_nobody += 1
+        elif self.unacked >= self.window:
+            self.wait_acked(ACK_TIMEOUT)
+        self.pub.publish(data)
+        self.unacked += 1
+        self.sent += 1
+
+    def wait_acked(self, timeout: float) -> bool:
+        """Wait until every matched subscription has acknowledged what was sent."""
+        ok = self.pub.wait_for_all_acked(Duration(seconds=timeout))
+        if not ok:
+            self.timeouts += 1
+        self.unacked = 0
+        return ok
+
+
+def _report(pubs: dict[str, PacedPublisher]) -> list[str]:
+    """What may not have arrived, one line each; nothing when every message was
+    acknowledged by every subscriber that was there."""
+    lines = []
+    nobody = {t: p.to_nobody for t, p in pubs.items() if p.to_nobody}
+    if nobody:
+        shown = ", ".join(f"{t} ({n})" for t, n in sorted(nobody.items())[:3])
+        more = f" and {len(nobody) - 3} more" if len(nobody) > 3 else ""
+        lines.append(f"replay: warning: {sum(nobody.values())} messages went out with no "
+                     f"subscriber on their topic: {shown}{more}")
+    late = sorted(t for t, p in pubs.items() if p.timeouts)
+    if late:
+        lines.append(f"replay: warning: not every message was acknowledged within "
+                     f"{ACK_TIMEOUT:.0f} s on {', '.join(late[:3])}"
+                     f"{f' and {len(late) - 3} more' if len(late) > 3 else ''}: a subscriber "
+                     f"may have missed some")
+    return lines
+
+
 def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
          wait_subscribers: float) -> int:
-    """Publish the recording; returns when done (or on Ctrl-C, quietly)."""
+    """Publish the recording; returns when done (or on Ctrl-C, quietly).
+
+    At any rate no message is dropped silently: each topic is paced on its subscribers'
+    acknowledgements (PacedPublisher), the end waits until all is acknowledged, and
+    messages that found no subscriber, or were not acknowledged in time, are reported.
+    """
     names = sorted(rec.topics) if topics is None else list(topics)
     unknown = [t for t in names if t not in rec.topics]
     if unknown:
@@ -181,15 +272,18 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
         node = rclpy.create_node("bee_sim_replay")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        pubs = {t: node.create_publisher(rec.msg_class(t), t, _qos(rec, t)) for t in names}
+        pubs = {t: PacedPublisher(node, t, rec.msg_class(t), _qos(rec, t)) for t in names}
         deadline = time.monotonic() + wait_subscribers
         while (wait_subscribers > 0 and time.monotonic() < deadline
-               and not all(p.get_subscription_count() for p in pubs.values())):
+               and not all(p.pub.get_subscription_count() for p in pubs.values())):
             executor.spin_once(timeout_sec=0.02)
         total = sum(rec.topics[t].count for t in names)
         print(f"replay: playing {total} messages on {len(pubs)} topics", file=sys.stderr,
               flush=True)
-        sent = 0
+        if rate == 0:
+            print("replay: note: at --rate 0 a subscriber that keeps only its last N messages "
+                  "can still lose some if it falls 3N/4 behind; KEEP_ALL subscribers get "
+                  "every one", file=sys.stderr, flush=True)
         while True:
             start, first = time.monotonic(), None
             for topic, data, stamp in rec.raw_messages(names):
@@ -197,13 +291,14 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
                 if not _sleep_until(start + offset(stamp, first, rate)):
                     return 0
                 pubs[topic].publish(data)
-                sent += 1
             if not loop:
                 break
-        done_by = time.monotonic() + 2.0   # reliable topics: let slow readers get the tail
         for p in pubs.values():
-            p.wait_for_all_acked(Duration(seconds=max(0.0, done_by - time.monotonic())))
+            p.wait_acked(ACK_TIMEOUT)
+        sent = sum(p.sent for p in pubs.values())
         print(f"replay: published {sent} messages on {len(pubs)} topics", file=sys.stderr)
+        for line in _report(pubs):
+            print(line, file=sys.stderr)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -228,9 +323,11 @@ def _rate(text: str) -> float:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
-    parser.add_argument("recording", help="an .mcap file written by the bee_sim recorder")
+    parser.add_argument("recording", help="a bag directory (or an older .mcap file) written "
+                                          "by the bee_sim recorder")
     parser.add_argument("--rate", type=_rate, default=1.0,
-                        help="playback speed factor (2 = twice as fast, 0 = no waiting)")
+                        help="playback speed factor (2 = twice as fast, 0 = as fast as the "
+                             "subscribers acknowledge)")
     parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                         help="play only these topics (default: all)")
     parser.add_argument("--loop", nargs="?", const="yes", default="no", choices=("yes", "no"),

@@ -40,6 +40,7 @@ from bee_sim.render import GifRecorder
 
 from . import topics
 from .auth import Credentials, RunKeys, Signer, remove_key_files, write_key_files
+from .bag import check_bag_path
 from .convert import brief_msg, scenario_to_msg, summary_msg
 from .lockstep import Lockstep
 from .markers import Markers
@@ -272,12 +273,12 @@ def main(argv: list[str] | None = None) -> int:
                 _apply_parameters(args)
             cfg = config_from_args(args)
             make_policy(args.policy, cfg)  # an unknown policy fails here, before any process
-        except (ConfigError, ValueError) as exc:
+            record = None if args.no_record else check_bag_path(
+                args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}")
+        except (ConfigError, ValueError) as exc:  # a BagError is a ValueError
             print(f"world: error: {exc}", file=sys.stderr)
             return 2
         world = World(cfg, [generate(cfg, args.seed)])
-        record = None if args.no_record else Path(
-            args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}")
         keys = RunKeys.draw(world.N, run=args.run)
         node = WorldNode(world, cfg, args.policy, record, args.step_timeout, args.lost_timeout,
                          args.claim_timeout, keys.for_world(), exited=children.exited)
