@@ -145,7 +145,11 @@ class AgentNode(Node):
         self.say_hello()
 
     def say_hello(self) -> None:
-        if self.policy is not None and self.last_step < 0:
+        """Until the first observation: a hello to the world, and an empty claim to the retask
+        node (a claim of nothing, so it knows it hears this bee's claims). Only once the brief
+        and the first orphan list are in: then the world's latched topics reach this agent."""
+        if self.policy is not None and self.boards and self.last_step < 0:
+            self.pub_claim.publish(self.sign.own(OrphanClaim(bee=self.bee)))
             self.pub_hello.publish(self.sign.own(AgentHello(
                 role="agent", bee=self.bee, pid=os.getpid(), host=socket.gethostname(),
                 policy=self.policy_name)))
@@ -165,6 +169,8 @@ class AgentNode(Node):
                                                  self.grid, self.horizon)
         for old in sorted(self.boards)[:-4]:
             del self.boards[old]
+        if len(self.boards) == 1 and self.last_step < 0:
+            self.say_hello()
         if self.waiting is not None and int(self.waiting.orphans_step) in self.boards:
             waiting, self.waiting = self.waiting, None
             self.act(waiting)

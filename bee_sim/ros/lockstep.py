@@ -49,6 +49,7 @@ class Lockstep:
         self.lost: list[int] = []  # bees lost to a silent agent: the episode is not complete
         self.orphans_step = -1     # the stamp of the orphan list last published
         self._listed: list[int] | None = None
+        self._orphans_msg: Any = None
         self.applied: list[list[int]] = []  # the action of every bee at every step
         self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.step_seconds: list[float] = []  # observations out to step applied, per step
@@ -157,14 +158,17 @@ class Lockstep:
             log("world", f"step {w.t}/{w.horizon}  pollen {s.pollen:.0f}  flowers {s.flowers}  "
                          f"failures {s.failures}  adopted {s.orphans_adopted}  late {self.late}")
 
-    def publish_orphans(self) -> None:
-        """The orphan list on its shared topic, when it changed (and once at the start)."""
+    def publish_orphans(self) -> Any:
+        """The orphan list on its shared topic, when it changed (and once before the start);
+        returns the last one published."""
         w = self.world
         listed = [int(j) for j in w.obs.orphan_ids[0] if j >= 0]
         if listed != self._listed:
             self._listed, self.orphans_step = listed, w.t
-            self.publish(topics.ORPHANS, self.signer.run(orphan_list_msg(
-                w.scenarios[0], w.obs.orphan_ids[0], w.owner[0], w.t)))
+            self._orphans_msg = self.signer.run(orphan_list_msg(
+                w.scenarios[0], w.obs.orphan_ids[0], w.owner[0], w.t))
+            self.publish(topics.ORPHANS, self._orphans_msg)
+        return self._orphans_msg
 
     def announce_failure(self, bee: int) -> None:
         """The failure event for everyone, and the bee's last observation for its agent."""

@@ -30,6 +30,7 @@ class Peers:
         self.liveliness = [PeerLiveliness(grace=0.0) for _ in range(n_bees)]
         self.hello_agents: set[int] = set()
         self.hello_retask = False
+        self.retask_hears: set[int] = set()  # the bees whose claims the retask node hears
         self.last_answer = np.full(n_bees, np.inf)  # monotonic time of each bee's last answer
 
     # ------------------------------------------------------------------ start-up
@@ -37,12 +38,14 @@ class Peers:
     def greet_agent(self, bee: int) -> None:
         self.hello_agents.add(bee)
 
-    def greet_retask(self) -> None:
+    def greet_retask(self, hears: list[int]) -> None:
         self.hello_retask = True
+        self.retask_hears = set(hears)
 
     @property
     def ready(self) -> bool:
-        return len(self.hello_agents) == self.n_bees and self.hello_retask
+        return (len(self.hello_agents) == self.n_bees and self.hello_retask
+                and len(self.retask_hears) == self.n_bees)
 
     def wait(self, executor, timeout: float, spawned: bool,
              relatch: Callable[[], None]) -> None:
@@ -58,8 +61,11 @@ class Peers:
 
         if not spin_until(executor, lambda: self.ready, timeout, on_tick=keep_latching):
             missing = sorted(set(range(self.n_bees)) - self.hello_agents)
+            deaf = sorted(set(range(self.n_bees)) - self.retask_hears)
             parts = ([f"agents {missing}"] if missing else []) + \
-                ([] if self.hello_retask else ["the retask node"])
+                ([] if self.hello_retask else ["the retask node"]) + \
+                ([f"the retask node for the claims of bees {deaf}"]
+                 if self.hello_retask and deaf else [])
             raise TimeoutError(f"no hello from {' and '.join(parts)} after {timeout:.0f} s"
                                + ("" if spawned else " (started with --no-spawn: are they running "
                                                      "in this ROS_DOMAIN_ID?)"))

@@ -55,6 +55,7 @@ class RetaskNode(Node):
         self.started = False
         self.world_last_seen = time.monotonic()
         self.reported, self.reported_at = 0, 0.0   # the rejection count the world has
+        self.hears: set[int] = set()               # bees whose claims reach this node
         self.pub_assign = self.create_publisher(OrphanAssignment, topics.ASSIGNMENTS.relative,
                                                 topics.ASSIGNMENTS.qos)
         self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.relative,
@@ -86,7 +87,8 @@ class RetaskNode(Node):
     def say_hello(self) -> None:
         if self.joined and not self.started:
             self.pub_hello.publish(self.sign.own(AgentHello(
-                role="retask", bee=0, pid=os.getpid(), host=socket.gethostname(), policy="")))
+                role="retask", bee=0, pid=os.getpid(), host=socket.gethostname(), policy="",
+                hears=sorted(self.hears))))
 
     def on_step(self, msg) -> None:
         if self.gate.ours(msg) and self.gate.signed(msg, self.gate.credentials.run_key, -1,
@@ -106,6 +108,9 @@ class RetaskNode(Node):
             self.rejections(bee, problem.kind, problem.detail)
             return
         if not self.gate.signed(msg, self.gate.bee_key(bee), bee, "claim"):
+            return
+        if not msg.flowers:  # a claim of nothing: the agent's start-up handshake
+            self.hears.add(bee)
             return
         now = max(self.world_step, self.last_step)
         if not now < msg.step <= now + CLAIM_STEPS_AHEAD:

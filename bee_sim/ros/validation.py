@@ -163,7 +163,8 @@ class Inbox:
             self.reject(bee, problem.kind, problem.detail)
             return
         self.record(topics.CLAIMS.name, msg)
-        if gate.signed(msg, gate.bee_key(bee), bee, "claim") and msg.step == self.step:
+        signed = gate.signed(msg, gate.bee_key(bee), bee, "claim")
+        if signed and msg.step == self.step and msg.flowers:  # not an empty start-up claim
             self.claims[bee] = msg
 
     def on_assignment(self, msg: Any) -> None:
@@ -189,7 +190,7 @@ class Inbox:
         self.record(topics.HELLO.name, msg)
         bee = int(msg.bee)
         if msg.role == "retask" and gate.signed(msg, gate.credentials.retask_key, -1, "hello"):
-            self.peers.greet_retask()
+            self.peers.greet_retask([int(b) for b in msg.hears if b < self.world.N])
         elif (msg.role == "agent" and bee < self.world.N
               and gate.signed(msg, gate.bee_key(bee), bee, "hello")):
             self.peers.greet_agent(bee)

@@ -106,7 +106,8 @@ class WorldNode(Node):
         self.record(topic.name, msg)
 
     def announce(self) -> None:
-        """The latched scenario (for the retask node and recorders) and each agent's brief."""
+        """The latched scenario (for the retask node and recorders), each agent's brief, and the
+        first orphan list (agents say hello once they have it)."""
         w = self.world
         self.latched = [(topics.SCENARIO, self.sign.run(
             scenario_to_msg(w.scenarios[0], self.cfg, self.policy)))]
@@ -114,6 +115,7 @@ class WorldNode(Node):
             brief_msg(w.scenarios[0], self.cfg, self.policy, i), i)) for i in range(w.N)]
         for topic, msg in self.latched:
             self.publish(topic, msg)
+        self.latched.append((topics.ORPHANS, self.lockstep.publish_orphans()))
 
     def wait_for_peers(self, executor, spawned: bool, timeout: float) -> None:
         """Until every agent and the retask node said hello; the scenario and the briefs go
