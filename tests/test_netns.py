@@ -258,8 +258,10 @@ def test_with_the_links_down_the_world_gets_no_agents(net, tmp_path):
         t0 = time.monotonic()
         _, stderr = world.communicate(timeout=30)
         assert world.returncode == 1, stderr[-3000:]
-        # only the agents are missing: the retask node, on the world's host, was heard
-        assert "no hello from agents [0, 1, 2, 3] after 8 s" in stderr, stderr[-3000:]
+        # only the agents are missing: the retask node, on the world's host, was heard (and so
+        # it heard no agent's claims either)
+        assert ("no hello from agents [0, 1, 2, 3]; the retask node hears no claims from bees "
+                "[0, 1, 2, 3] after 8 s") in stderr, stderr[-3000:]
         assert time.monotonic() - t0 < 20
         assert all(proc.poll() is None for proc in agents), "agents should still be waiting"
     finally:

@@ -62,11 +62,12 @@ class Peers:
         if not spin_until(executor, lambda: self.ready, timeout, on_tick=keep_latching):
             missing = sorted(set(range(self.n_bees)) - self.hello_agents)
             deaf = sorted(set(range(self.n_bees)) - self.retask_hears)
-            parts = ([f"agents {missing}"] if missing else []) + \
-                ([] if self.hello_retask else ["the retask node"]) + \
-                ([f"the retask node for the claims of bees {deaf}"]
+            who = ([f"agents {missing}"] if missing else []) + \
+                ([] if self.hello_retask else ["the retask node"])
+            parts = ([f"no hello from {' and '.join(who)}"] if who else []) + \
+                ([f"the retask node hears no claims from bees {deaf}"]
                  if self.hello_retask and deaf else [])
-            raise TimeoutError(f"no hello from {' and '.join(parts)} after {timeout:.0f} s"
+            raise TimeoutError(f"{'; '.join(parts)} after {timeout:.0f} s"
                                + ("" if spawned else " (started with --no-spawn: are they running "
                                                      "in this ROS_DOMAIN_ID?)"))
 
