@@ -21,10 +21,12 @@ from ros_helpers import (
     wait_for_line,
     world_cmd,
 )
+from rosbags.highlevel import AnyReader
 
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
+from bee_sim.ros import topics
 from bee_sim.ros.recording import read_recording
 
 
@@ -113,7 +115,17 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
         rec = read_recording(run)  # cut by the crash: everything up to the last chunk reads
         assert rec.truncated and rec.summary() is None
         assert rec.scenario()[0].seed == 7  # the default seed
-        assert rec.topics["/bee_sim/steps"].count > 0
+        steps = [m.step for _, m, _ in rec.messages([topics.STEPS.name])]
+        assert steps and steps == list(range(len(steps)))
+        # recover, and an independent reader (rosbags) reads every step the crash left
+        out = subprocess.run(["ros2", "run", "bee_sim", "recover", str(run)], env=env,
+                             capture_output=True, text=True, timeout=60, check=False)
+        assert out.returncode == 0, out.stderr
+        with AnyReader([run]) as reader:
+            wanted = [c for c in reader.connections if c.topic == topics.STEPS.name]
+            got = [reader.deserialize(raw, c.msgtype).step
+                   for c, _, raw in reader.messages(connections=wanted)]
+        assert got == steps
     finally:
         stop(proc)
         for p in children_of(proc.pid):
