@@ -163,6 +163,7 @@ def parameter_overrides(node_name: str, known: dict[str, type]) -> dict[str, obj
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if not isinstance(value, want) or isinstance(value, bool) != (want is bool):
-            raise ValueError(f"parameter '{name}' must be a {want.__name__}, not {value!r}")
+            kind = {int: "an integer", float: "a number", str: "a string"}.get(want, "a bool")
+            raise ValueError(f"parameter '{name}' must be {kind}, not {value!r}")
         out[name] = value
     return out
