@@ -33,7 +33,13 @@ from bee_sim.core.views import flower_static, orphan_view
 from bee_sim.policies import make_policy
 
 from . import topics
-from .auth import Credentials, CredentialsError, Signer, read_fd, read_key_file
+from .auth import (
+    Credentials,
+    CredentialsError,
+    Signer,
+    add_credential_arguments,
+    load_credentials,
+)
 from .convert import config_from_brief, observation_from_msg
 from .node_util import (
     PeerLiveliness,
@@ -243,16 +249,6 @@ def _why(bee: int, ended: str) -> str:
             }.get(ended, f"bee {bee} has failed ({ended})")
 
 
-def _credentials(args: argparse.Namespace) -> Credentials:
-    if args.key_fd is not None:
-        return read_fd(args.key_fd)
-    if args.key_file is not None:
-        return read_key_file(args.key_file)
-    raise CredentialsError(
-        "no credentials: the world hands them to the agents it starts; for an agent started "
-        "by hand (world --no-spawn) pass --key-file <key-dir>/bee_<i>.key")
-
-
 def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     parser = argparse.ArgumentParser(prog="agent", description="One bee of the bee_sim service.")
@@ -263,9 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
                         help="weights of a learned policy (default checkpoints/<policy>.pt, "
                              "or .onnx for hdrl and the -onnx policies)")
-    parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--key-file", default=None, metavar="PATH",
-                        help="this bee's key file, from the world's --key-dir (--no-spawn)")
+    add_credential_arguments(parser, "this bee's key file, from the world's --key-dir "
+                                     "(--no-spawn)")
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
@@ -274,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         try:
-            creds = _credentials(args)
+            creds = load_credentials(args, "agent", ("the agents", "an agent"), "bee_<i>.key")
         except CredentialsError as exc:
             print(f"agent: error: {exc}", file=sys.stderr)
             return 2
@@ -286,9 +281,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"agent: error: {exc}", file=sys.stderr)
             return 2
         bee = creds.bee if args.bee is None else args.bee
-        if creds.role != "agent" or bee != creds.bee:
-            print(f"agent: error: the credentials are for {creds.role} {creds.bee}, not bee "
-                  f"{bee}", file=sys.stderr)
+        if bee != creds.bee:
+            print(f"agent: error: the credentials are for bee {creds.bee}, not bee {bee}",
+                  file=sys.stderr)
             return 2
         node = AgentNode(bee, creds, args.policy, args.checkpoint)
         who = f"bee {bee}"

@@ -12,6 +12,7 @@ applied.
 
 from __future__ import annotations
 
+import argparse
 import array
 import contextlib
 import hmac
@@ -159,6 +160,31 @@ def read_key_file(path: str | os.PathLike) -> Credentials:
         return Credentials.from_json(p.read_text(), str(p))
     except OSError as exc:
         raise CredentialsError(f"{p}: {exc.strerror or exc}") from None
+
+
+def add_credential_arguments(parser: Any, key_file_help: str) -> None:
+    """--key-fd (the world's inherited pipe; not for users) and --key-file."""
+    parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--key-file", default=None, metavar="PATH", help=key_file_help)
+
+
+def load_credentials(args: Any, role: str, started: tuple[str, str], key_file: str
+                     ) -> Credentials:
+    """The credentials `--key-fd` or `--key-file` hand a process of role `role`; refused when
+    there are none or they are another role's. `started` names the processes in the error
+    (e.g. ("the agents", "an agent")), `key_file` the file to pass."""
+    if args.key_fd is not None:
+        creds = read_fd(args.key_fd)
+    elif args.key_file is not None:
+        creds = read_key_file(args.key_file)
+    else:
+        them, one = started
+        raise CredentialsError(f"no credentials: the world hands them to {them} it starts; for "
+                               f"{one} started by hand (world --no-spawn) pass --key-file "
+                               f"<key-dir>/{key_file}")
+    if creds.role != role:
+        raise CredentialsError(f"the credentials are for {creds.role}, not {role}")
+    return creds
 
 
 # ---------------------------------------------------------------- the MAC of a message

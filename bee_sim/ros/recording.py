@@ -184,14 +184,14 @@ _PER_BEE = re.compile(rf"^{re.escape(contract.PREFIX)}/bee_(\d+)/\w+$")
 _SHARED = {t.name: t for t in contract.all_topics(0)}
 
 
+@cache
 def contract_topic(name: str) -> Topic | None:
     """The contract's Topic for a recorded topic name, or None if it is not one of ours."""
     if name in _SHARED:
         return _SHARED[name]
     m = _PER_BEE.match(name)
     if m:
-        per_bee = {t.name: t for t in contract.all_topics(int(m.group(1)) + 1)}
-        return per_bee.get(name)
+        return next((t for t in contract.per_bee(int(m.group(1))) if t.name == name), None)
     return None
 
 

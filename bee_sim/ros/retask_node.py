@@ -28,7 +28,13 @@ from bee_interfaces.msg import AgentHello, OrphanAssignment
 from bee_sim.core.claims import adoptions, resolve_claims, scores_by_slot
 
 from . import topics
-from .auth import Credentials, CredentialsError, Signer, read_fd, read_key_file
+from .auth import (
+    Credentials,
+    CredentialsError,
+    Signer,
+    add_credential_arguments,
+    load_credentials,
+)
 from .convert import scenario_from_msg
 from .node_util import PeerLiveliness, follow_world, run_main, split_ros_args
 from .validation import Gate, Rejections, check_claim
@@ -189,22 +195,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0)
-    parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--key-file", default=None, metavar="PATH",
-                        help="the retask key file, from the world's --key-dir (--no-spawn)")
+    add_credential_arguments(parser, "the retask key file, from the world's --key-dir "
+                                     "(--no-spawn)")
     args = parser.parse_args(own)
 
     def body() -> int:
         try:
-            if args.key_fd is not None:
-                creds = read_fd(args.key_fd)
-            elif args.key_file is not None:
-                creds = read_key_file(args.key_file)
-            else:
-                raise CredentialsError("no credentials: pass --key-file <key-dir>/retask.key "
-                                       "(the world's --key-dir, with --no-spawn)")
-            if creds.role != "retask":
-                raise CredentialsError(f"the credentials are for {creds.role}, not retask")
+            creds = load_credentials(args, "retask", ("the retask node", "a retask node"),
+                                     "retask.key")
         except CredentialsError as exc:
             print(f"retask: error: {exc}", file=sys.stderr)
             return 2

@@ -109,9 +109,13 @@ def action(bee: int) -> Topic:
                  f"agent {bee}", "world")
 
 
+def per_bee(bee: int) -> tuple[Topic, ...]:
+    """The topics of one bee: its brief, its observations, its actions."""
+    return brief(bee), observation(bee), action(bee)
+
+
 def all_topics(n_bees: int) -> list[Topic]:
     """Every topic of an episode with n_bees bees, as the recorder writes them."""
     shared = [SCENARIO, HELLO, FAILURES, ORPHANS, CLAIMS, CLAIM_WINDOW, ASSIGNMENTS, STEPS,
               SUMMARY, MARKERS]
-    per_bee = [t for i in range(n_bees) for t in (brief(i), observation(i), action(i))]
-    return shared + per_bee
+    return shared + [t for i in range(n_bees) for t in per_bee(i)]
