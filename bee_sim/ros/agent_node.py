@@ -26,7 +26,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from bee_interfaces.msg import AgentHello, BeeAction, OrphanClaim
+from bee_interfaces.msg import AgentHello, BeeObservation, OrphanClaim
 from bee_sim.config import Config, ConfigError
 from bee_sim.core import HARVEST
 from bee_sim.core.views import flower_static, orphan_view
@@ -40,7 +40,12 @@ from .auth import (
     add_credential_arguments,
     load_credentials,
 )
-from .convert import config_from_brief, observation_from_msg
+from .convert import (
+    action_layout,
+    config_from_brief,
+    observation_from_msg,
+    observation_reader,
+)
 from .node_util import (
     PeerLiveliness,
     follow_world,
@@ -50,6 +55,7 @@ from .node_util import (
     split_ros_args,
 )
 from .validation import Gate, Rejections
+from .wire import Reader
 
 PARAMETERS = {"bee": int, "policy": str, "checkpoint": str}
 
@@ -103,7 +109,7 @@ class AgentNode(Node):
         self.cfg: Config | None = None
         self.grid = self.horizon = 0
         self.last_step = -1
-        self.cached: tuple[BeeAction, OrphanClaim | None] | None = None
+        self.cached: tuple[bytes, OrphanClaim | None] | None = None  # for a resend
         self.boards: dict[int, OrphanBoard] = {}   # by stamp: the last few lists heard
         self.waiting: Any | None = None             # an observation whose list has not come
         self.ended: str | None = None               # why this process is done
@@ -111,8 +117,8 @@ class AgentNode(Node):
         self.world = PeerLiveliness()
         self.last_heard = time.monotonic()
 
-        self.pub_action = self.create_publisher(BeeAction, topics.action(bee).relative,
-                                                topics.action(bee).qos)
+        action = topics.action(bee)
+        self.pub_action = self.create_publisher(action.msg_class(), action.relative, action.qos)
         self.pub_claim = self.create_publisher(OrphanClaim, topics.CLAIMS.relative,
                                                topics.CLAIMS.qos)
         self.pub_hello = self.create_publisher(AgentHello, topics.HELLO.relative,
@@ -121,9 +127,14 @@ class AgentNode(Node):
         self.create_subscription(brief.msg_class(), brief.relative, self.on_brief, brief.qos)
         self.create_subscription(topics.ORPHANS.msg_class(), topics.ORPHANS.relative,
                                  self.on_orphans, topics.ORPHANS.qos)
+        # observations come, and actions go, as bytes (bee_sim.ros.wire)
+        self.read_observation = Reader(BeeObservation)  # in place once the brief gives sizes
+        self.actions = action_layout(credentials.run)
+        self.action_record = self.actions.records(1)
         obs = topics.observation(bee)
-        self.create_subscription(obs.msg_class(), obs.relative, self.on_observation, obs.qos,
-                                 event_callbacks=SubscriptionEventCallbacks(
+        self.create_subscription(obs.msg_class(), obs.relative,
+                                 lambda buf: self.on_observation(self.read_observation(buf)),
+                                 obs.qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
                                      liveliness=self.world.on_change))
         self.hello_timer = self.create_timer(0.5, self.say_hello)
 
@@ -146,6 +157,7 @@ class AgentNode(Node):
             return
         self.policy.reset(int(msg.seed))
         self.cfg, self.policy_name = cfg, name
+        self.read_observation = observation_reader(self.sign.c.run, cfg.env.max_tasks)
         self.grid, self.horizon = int(msg.grid), int(msg.horizon)
         self.last_heard = time.monotonic()
         self.say_hello()
@@ -182,6 +194,10 @@ class AgentNode(Node):
             self.act(waiting)
 
     def on_observation(self, msg) -> None:
+        if msg is None:
+            self.rejections(self.bee, "a malformed observation", "its bytes are not a "
+                                                                 "BeeObservation")
+            return
         if self.cfg is None or not self.gate.ours(msg):
             return
         if not self.gate.signed(msg, self.key, self.bee, "observation"):
@@ -230,9 +246,10 @@ class AgentNode(Node):
                     step=msg.step, bee=self.bee,
                     flowers=[int(f) for f in obs.orphan_ids[0, wanted]],
                     scores=[float(s) for s in scores[0, 0, wanted]]))
-        action = self.sign.own(BeeAction(step=msg.step, bee=self.bee, action=a, flower=flower,
-                                         claimed=claim is not None,
-                                         rejected=self.rejections.count))
+        rec = self.action_record
+        rec["step"], rec["bee"], rec["action"], rec["flower"] = msg.step, self.bee, a, flower
+        rec["claimed"], rec["rejected"] = claim is not None, self.rejections.count
+        action = self.actions.signed(rec[0], self.key)
         if claim is not None:
             self.pub_claim.publish(claim)  # before the action: the world then asks for claims
         self.pub_action.publish(action)

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 KEY_BYTES = 32
+MAC_BYTES = 32  # HMAC-SHA256
 _DIGEST = "sha256"
 
 
@@ -244,10 +245,15 @@ def _put(msg: Any, out: list[bytes]) -> None:
         out.append(b)
 
 
-def mac_of(msg: Any, key: bytes) -> bytes:
+def mac_input(msg: Any) -> bytes:
+    """What a message's MAC is over: its fields (all but `mac`), as _Layout encodes them."""
     parts: list[bytes] = []
     _put(msg, parts)
-    return hmac.digest(key, b"".join(parts), _DIGEST)
+    return b"".join(parts)
+
+
+def mac_of(msg: Any, key: bytes) -> bytes:
+    return hmac.digest(key, mac_input(msg), _DIGEST)
 
 
 def sign(msg: Any, run: str, key: bytes) -> Any:
@@ -258,7 +264,10 @@ def sign(msg: Any, run: str, key: bytes) -> Any:
 
 
 def verify(msg: Any, key: bytes) -> bool:
-    """Whether the message's MAC is the key's over its content (constant time)."""
+    """Whether the message's MAC is the key's over its content (constant time). A message read
+    in place from its bytes (bee_sim.ros.wire.Wire) checks itself."""
+    if hasattr(msg, "mac_ok"):
+        return bool(msg.mac_ok(key))
     return len(key) > 0 and hmac.compare_digest(bytes(msg.mac), mac_of(msg, key))
 
 

@@ -5,14 +5,25 @@ from __future__ import annotations
 import array
 import json
 import math
+from typing import Any
 
 import numpy as np
 import yaml
 
-from bee_interfaces.msg import BeeBrief, BeeObservation, EpisodeSummary, Flower, OrphanList
+from bee_interfaces.msg import (
+    BeeAction,
+    BeeBrief,
+    BeeObservation,
+    EpisodeSummary,
+    Flower,
+    OrphanList,
+)
 from bee_interfaces.msg import Scenario as ScenarioMsg
 from bee_sim.config import Config, from_record
 from bee_sim.core import BeeFeature, FlowerFeature, Observation, Scenario, Score, n_actions
+
+from .auth import MAC_BYTES
+from .wire import Layout, Reader
 
 
 def _f32(values: np.ndarray) -> array.array:
@@ -78,10 +89,68 @@ def observation_to_msg(obs: Observation, bee: int, step: int, cell: tuple[int, i
         action_mask=_u8(obs.action_mask[b, i]), resend=resend, orphans_step=orphans_step)
 
 
-def observation_from_msg(msg: BeeObservation, max_tasks: int,
+class ObservationsOut:
+    """Every bee's observation of a step as signed bytes (bee_sim.ros.wire), filled from the
+    core's arrays for all bees at once: for each bee, the bytes of what observation_to_msg
+    gives, signed with its key, without building a message."""
+
+    def __init__(self, obs: Observation, run: str, index: int = 0):
+        self.index = index
+        self.layout = self.layout_for(run, obs.tasks.shape[2])
+        n_bees = obs.bee.shape[1]
+        self.records = self.layout.records(n_bees)
+        self.records["bee"] = np.arange(n_bees)
+
+    @staticmethod
+    def layout_for(run: str, max_tasks: int) -> Layout:
+        K = max_tasks
+        template = BeeObservation(
+            bee_state=_f32(np.zeros(len(BeeFeature))), task_ids=_i32(np.zeros(K)),
+            tasks=_f32(np.zeros(K * len(FlowerFeature))), task_mask=_u8(np.zeros(K)),
+            action_mask=_u8(np.zeros(n_actions(K))), run=run,
+            mac=array.array("B", bytes(MAC_BYTES)))
+        return Layout(BeeObservation, template)
+
+    def fill(self, obs: Observation, step: int, rows: np.ndarray, cols: np.ndarray,
+             orphans_step: int) -> None:
+        """This step's observations, every bee's: `rows`, `cols` are the bees' cells."""
+        r, b = self.records, self.index
+        r["step"], r["orphans_step"], r["resend"] = step, orphans_step, False
+        r["row"], r["col"] = rows, cols
+        r["bee_state"] = obs.bee[b]
+        r["task_ids"] = obs.task_ids[b]
+        r["tasks"] = obs.tasks[b].reshape(len(r), -1)
+        r["task_mask"] = obs.task_mask[b]
+        r["action_mask"] = obs.action_mask[b]
+
+    def signed(self, bee: int, key: bytes, resend: bool = False) -> bytes:
+        """Bee `bee`'s observation of the last fill, signed with `key`."""
+        self.records["resend"][bee] = resend
+        return self.layout.signed(self.records[bee], key)
+
+
+def action_layout(run: str) -> Layout:
+    """The bytes of a run's BeeAction (every bee's has the same layout)."""
+    template = BeeAction(run=run, mac=array.array("B", bytes(MAC_BYTES)))
+    return Layout(BeeAction, template)
+
+
+def action_reader(run: str) -> Reader:
+    """Reads the actions of run `run` in place, and any other bytes the slow way."""
+    return Reader(BeeAction, action_layout(run))
+
+
+def observation_reader(run: str, max_tasks: int) -> Reader:
+    """Reads the observations of run `run` in place (the config's sizes, `ended` empty), and
+    any other bytes the slow way."""
+    return Reader(BeeObservation, ObservationsOut.layout_for(run, max_tasks))
+
+
+def observation_from_msg(msg: Any, max_tasks: int,
                          orphans: tuple[np.ndarray, np.ndarray, np.ndarray]) -> Observation:
     """One bee's observation as a (1, 1, ...) batch, the shape every policy takes, with the
     orphan list as this bee sees it (`bee_sim.core.views.orphan_view`: ids, features, mask).
+    `msg` is a BeeObservation or the same read in place from its bytes (bee_sim.ros.wire).
 
     Raises ValueError if the arrays do not have the sizes the config promises. This runs in
     every agent at every step, so each array is converted exactly once.

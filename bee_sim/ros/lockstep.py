@@ -11,6 +11,8 @@ Each step:
 
 Every message goes out signed (bee_sim.ros.auth): an observation with its bee's key, the
 orphan list and the step record with the run key, the claim window with the retask node's.
+The observations, ten or more a step, go as bytes filled for every bee at once
+(bee_sim.ros.wire); the rest as messages.
 A bee that fails gets one last observation saying why (`ended`), and its agent exits.
 """
 
@@ -28,7 +30,7 @@ from bee_sim.core.claims import adoptions
 
 from . import topics
 from .auth import Signer
-from .convert import observation_to_msg, orphan_list_msg
+from .convert import ObservationsOut, orphan_list_msg
 from .markers import Markers
 from .node_util import log, spin_until
 from .peers import Peers
@@ -45,6 +47,7 @@ class Lockstep:
         self.world, self.inbox, self.peers, self.settlement = world, inbox, peers, settlement
         self.publish, self.markers, self.step_timeout = publish, markers, step_timeout
         self.signer = signer
+        self.observations = ObservationsOut(world.obs, signer.c.run)  # as bytes (wire)
         self.late = 0
         self.lost: list[int] = []  # bees lost to a silent agent: the episode is not complete
         self.orphans_step = -1     # the stamp of the orphan list last published
@@ -82,10 +85,11 @@ class Lockstep:
         inbox.open_step(t)
         self.publish_orphans()
         active = [int(i) for i in np.flatnonzero(w.alive[0])]
-        sign = self.signer.to_bee
-        def observation(i: int, resend: bool = False) -> Any:
-            cell = (w.bee_row[0, i], w.bee_col[0, i])
-            return sign(observation_to_msg(w.obs, i, t, cell, self.orphans_step, resend), i)
+        out, keys = self.observations, self.signer.c.bee_keys
+        out.fill(w.obs, t, w.bee_row[0], w.bee_col[0], self.orphans_step)
+
+        def observation(i: int, resend: bool = False) -> bytes:
+            return out.signed(i, keys[i], resend)
 
         for i in active:
             self.publish(topics.observation(i), observation(i))

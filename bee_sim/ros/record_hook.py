@@ -13,6 +13,7 @@ from typing import Any
 
 from . import topics
 from .recording import Recorder
+from .wire import recorded
 
 
 class RecordHook:
@@ -29,7 +30,7 @@ class RecordHook:
 
     def __call__(self, topic_name: str, msg: Any) -> None:
         if self._recorder is not None:
-            self._recorder.write(topic_name, msg, time.time_ns())
+            self._recorder.write(topic_name, recorded(msg), time.time_ns())
 
     def close(self) -> None:
         """Write the footer and the final metadata.yaml; safe to call twice, and a no-op

@@ -133,8 +133,12 @@ class Inbox:
         self.step = step
         self.actions, self.assignment, self.claims = {}, None, {}
 
-    def on_action(self, bee: int, msg: Any) -> None:
+    def on_action(self, bee: int, msg: Any | None) -> None:
+        """`msg` as bee_sim.ros.wire.Reader read it: None for bytes that are no BeeAction."""
         gate = self.gate
+        if msg is None:
+            self.reject(bee, "a malformed action", "its bytes are not a BeeAction")
+            return
         if not gate.ours(msg):
             return
         self.record(topics.action(bee).name, msg)

@@ -41,7 +41,7 @@ from bee_sim.render import GifRecorder
 from . import topics
 from .auth import Credentials, RunKeys, Signer, remove_key_files, write_key_files
 from .bag import check_bag_path
-from .convert import brief_msg, scenario_to_msg, summary_msg
+from .convert import action_reader, brief_msg, scenario_to_msg, summary_msg
 from .lockstep import Lockstep
 from .markers import Markers
 from .node_util import (
@@ -88,11 +88,12 @@ class WorldNode(Node):
         self.lockstep = Lockstep(world, self.inbox, self.peers, settlement, self.publish,
                                  Markers(self.publish, self.get_clock()), step_timeout,
                                  self.sign)
+        read = action_reader(credentials.run)  # the actions come as bytes (bee_sim.ros.wire)
         for i in range(n):
             t = topics.action(i)
             self.create_subscription(
-                t.msg_class(), t.relative, lambda msg, i=i: self.inbox.on_action(i, msg), t.qos,
-                event_callbacks=SubscriptionEventCallbacks(
+                t.msg_class(), t.relative, lambda buf, i=i: self.inbox.on_action(i, read(buf)),
+                t.qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
                     liveliness=self.peers.liveliness[i].on_change))
         for topic, callback in ((topics.ASSIGNMENTS, self.inbox.on_assignment),
                                 (topics.HELLO, self.inbox.on_hello),
