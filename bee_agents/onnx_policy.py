@@ -66,7 +66,9 @@ def default_onnx(algo: str) -> Path:
     return next((c for c in candidates if c.is_file()), candidates[0])
 
 
-def _session(path: Path, threads: int):
+def _session(path: Path, threads: int, fixed: dict[str, int] | None = None):
+    """An ONNX Runtime session of the file; `fixed` sizes its free dimensions (A, K,
+    n_actions), which lets ONNX Runtime fold the graph's shape arithmetic away."""
     try:
         import onnxruntime as ort
     except ModuleNotFoundError:
@@ -77,6 +79,8 @@ def _session(path: Path, threads: int):
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.log_severity_level = 3   # no warnings on stderr
+    for name, size in (fixed or {}).items():
+        so.add_free_dimension_override_by_name(name, size)
     try:
         return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - any file ONNX Runtime cannot load is one line
@@ -143,6 +147,8 @@ class OnnxPolicy:
                                   f"those this code feeds ({', '.join(INPUTS)} -> "
                                   f"{', '.join(OUTPUTS)})")
         self.outputs = list(OUTPUTS)
+        self.threads = threads
+        self._one: Any = None  # the session for one bee, its sizes fixed (made when first used)
         self.reset(0)
         self._count = counters(N_GOALS)
         self._no_pairs = np.zeros((0, DIM), np.float32)
@@ -159,7 +165,9 @@ class OnnxPolicy:
         tasks = obs.tasks.reshape(A, K, -1)
         task_mask = obs.task_mask.reshape(A, K) > 0
         action_mask = obs.action_mask.reshape(A, HARVEST + K) > 0
-        slots = self._filled(task_mask)   # (A, k) the slots to keep, or None for all
+        # one bee (an agent process): every slot, to a session of fixed sizes, which is
+        # quicker than dropping the empty ones; a batch: the filled slots only
+        slots = None if A == 1 else self._filled(task_mask)   # (A, k), or None for all
         if slots is None:
             cols, k = None, K
         else:
@@ -180,7 +188,8 @@ class OnnxPolicy:
             if eligible.any():
                 feats, _ = pair_features(obs, self.world, self.rc)
                 pairs = feats[eligible]
-        actions, _, p = self.sess.run(self.outputs, {
+        sess = self.sess if A > 1 else self._one_bee(K)
+        actions, _, p = sess.run(self.outputs, {
             "bee": bee, "tasks": tasks, "task_mask": task_mask, "action_mask": action_mask,
             "goal_noise": goal_noise, "action_noise": action_noise, "pairs": pairs})
         if cols is not None:   # back to the observation's action index
@@ -188,6 +197,12 @@ class OnnxPolicy:
         if eligible is not None and pairs.shape[0]:
             claims[eligible] = p
         return actions.reshape(B, N).astype(np.int64, copy=False), claims
+
+    def _one_bee(self, K: int):
+        if self._one is None or self._one[0] != K:
+            fixed = {"A": 1, "K": K, "n_actions": HARVEST + K}
+            self._one = (K, _session(self.path, self.threads, fixed))
+        return self._one[1]
 
     def _filled(self, task_mask: np.ndarray) -> np.ndarray | None:
         """(A, k) the filled slots of each bee in slot order, padded with empty ones to the

@@ -75,8 +75,16 @@ class OrphanBoard:
             np.array([f.t_max for f in flowers], dtype=np.int64),
             np.array([f.priority for f in flowers], dtype=np.float64),
             np.array([f.hard for f in flowers], dtype=bool), grid, horizon)
+        self._empty: tuple[np.ndarray, ...] | None = None
 
     def view(self, bee_row: int, bee_col: int, t: int) -> tuple[np.ndarray, ...]:
+        if not len(self.ids):  # most steps: no orphans, the same (read-only) empty view
+            if self._empty is None:
+                self._empty = orphan_view(self.ids, self.static, self.row, self.col, 0, 0, 0,
+                                          self.horizon, self.grid, self.max_orphans)
+                for a in self._empty:
+                    a.flags.writeable = False
+            return self._empty
         return orphan_view(self.ids, self.static, self.row, self.col, bee_row, bee_col, t,
                            self.horizon, self.grid, self.max_orphans)
 

@@ -159,7 +159,9 @@ def observation_from_msg(msg: Any, max_tasks: int,
     n_bee, n_flower = len(BeeFeature), len(FlowerFeature)
 
     def arr(field: str, src, dst, shape: tuple[int, ...]) -> np.ndarray:
-        data = np.frombuffer(getattr(msg, field), dtype=src)
+        data = getattr(msg, field)
+        if not isinstance(data, np.ndarray):  # a message's array.array, not a Wire's array
+            data = np.frombuffer(data, dtype=src)
         if data.size != math.prod(shape):
             raise ValueError(f"observation.{field} has {data.size} values, expected "
                              f"{math.prod(shape)}")

@@ -23,6 +23,7 @@ MAC input is auth's, or it raises LayoutError.
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 import struct
 from typing import Any
@@ -98,11 +99,12 @@ class Layout:
         self.msg_class, self.size = msg_class, off
         self.dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets,
                                "itemsize": off})
-        self._fixed_at = np.concatenate([np.arange(o, o + len(b)) for o, b in fixed])
-        self._fixed = np.frombuffer(b"".join(b for _, b in fixed), np.uint8)
+        self._fixed = tuple(fixed)
         self._pieces = self._merge([*scalars, *others])
-        self._zero = np.zeros(1, np.uint8).repeat(off)
-        self._zero[self._fixed_at] = self._fixed
+        self._zero = np.zeros(off, np.uint8)
+        for o, b in fixed:
+            self._zero[o:o + len(b)] = np.frombuffer(b, np.uint8)
+        self._hmacs: dict[bytes, Any] = {}  # per key, keyed once (copied per message)
         self._check(template)
 
     @staticmethod
@@ -142,20 +144,29 @@ class Layout:
         """The buffer as a Wire if it has this layout, else None (deserialize it instead)."""
         if len(buf) != self.size:
             return None
-        raw = np.frombuffer(buf, np.uint8)
-        if not np.array_equal(raw[self._fixed_at], self._fixed):
-            return None
-        return Wire(self, buf, raw.view(self.dtype)[0])
+        for at, fixed in self._fixed:
+            if not buf.startswith(fixed, at):
+                return None
+        return Wire(self, buf, np.frombuffer(buf, self.dtype)[0])
 
     def mac_input(self, buf: bytes) -> bytes:
         """What auth.mac_of hashes for the message in `buf` (a buffer of this layout)."""
         mv = memoryview(buf)
         return b"".join([p if isinstance(p, bytes) else mv[p[0]:p[1]] for p in self._pieces])
 
+    def mac(self, buf: bytes, key: bytes) -> bytes:
+        """auth.mac_of of the message in `buf`."""
+        h = self._hmacs.get(key)
+        if h is None:
+            h = self._hmacs[key] = hmac.new(key, digestmod=hashlib.sha256)
+        h = h.copy()
+        h.update(self.mac_input(buf))
+        return h.digest()
+
     def signed(self, record: np.ndarray, key: bytes) -> bytes:
         """The record's bytes with its MAC under `key` in the last MAC_BYTES."""
         buf = record.tobytes()
-        return buf[:-MAC_BYTES] + hmac.digest(key, self.mac_input(buf), "sha256")
+        return buf[:-MAC_BYTES] + self.mac(buf, key)
 
 
 class Wire:
@@ -170,8 +181,8 @@ class Wire:
 
     def mac_ok(self, key: bytes) -> bool:
         """Whether its MAC is the key's (constant time)."""
-        digest = hmac.digest(key, self.layout.mac_input(self.buf), "sha256")
-        return len(key) > 0 and hmac.compare_digest(self.buf[-MAC_BYTES:], digest)
+        return len(key) > 0 and hmac.compare_digest(self.buf[-MAC_BYTES:],
+                                                     self.layout.mac(self.buf, key))
 
 
 class Reader:
