@@ -13,9 +13,12 @@ draws what LearnedPolicy draws for it. The retask pair features are
 bee_retask.features', in numpy.
 
 Nothing here imports torch (nor does importing bee_agents), and a bee's decision is one
-ONNX Runtime call (one intra-op thread, sequential execution). Before the call the empty task
-slots are dropped (onnx_export's docstring says why that changes no action); a harvest action
-is then mapped back to its slot.
+ONNX Runtime call (one intra-op thread, sequential execution). For a batch, the empty task
+slots are dropped before the call (onnx_export's docstring says why that changes no action)
+and a harvest action is mapped back to its slot. One bee at a time (an agent process) goes to
+a second session whose free dimensions are fixed (A = 1, the world's K): ONNX Runtime then
+folds the graph's shape arithmetic away, and every slot is fed, which together halve a
+decision (issue 12: about 0.9 ms to 0.45 ms here).
 
 The .onnx file carries what the policy needs (its metadata_props "bee_sim" record: the algo,
 how it acts, the world it was trained in, the retask_net pair-feature settings). The default
@@ -148,7 +151,8 @@ class OnnxPolicy:
                                   f"{', '.join(OUTPUTS)})")
         self.outputs = list(OUTPUTS)
         self.threads = threads
-        self._one: Any = None  # the session for one bee, its sizes fixed (made when first used)
+        self._one: Any = None  # the session for one bee (an agent's), its sizes fixed
+        self._one_bee(world.env.max_tasks)
         self.reset(0)
         self._count = counters(N_GOALS)
         self._no_pairs = np.zeros((0, DIM), np.float32)

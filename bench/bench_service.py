@@ -1,24 +1,33 @@
 """Service speed against a bare rclpy ping-pong of the same shape. Prints one JSON object.
 
-    scripts/dev.sh bench bench_service [--horizon 500] [--seed 7]
+    scripts/dev.sh bench bench_service [--horizon 500] [--seed 7] [--rounds 3]
+                                       [--realtime-steps 2000] [--rate 50]
 
-Four runs, one after the other: in the ROS_DOMAIN_ID of the environment if one is set (the
-runs take turns, so they never meet), else each in a domain of its own that this bench picks:
+The runs take turns, in the ROS_DOMAIN_ID of the environment if one is set (they never
+meet), else each kind in a domain of its own that this bench picks:
 
-1. service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
-   10 agent processes, the markers as they are). Per-step latency is the world's own
-   `step_seconds` (observations out to step applied); steps/s is steps / the world's episode
-   wall time, which also covers what the world does after `step_seconds` stops the clock
-   (the markers). The RSS of the agent processes is sampled from /proc while the episode runs.
-2. service_no_markers: the same world with `bee_sim.ros.markers.grid_markers` patched, in
-   this bench's launcher only, to return an empty MarkerArray: how much of the step the
-   markers cost.
-3. service_learned: the same world with `--policy hdrl`, the shipped learned policy (ONNX
-   Runtime in each agent process): what a learned agent costs the lockstep.
-4. pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes a
-   real bee_interfaces/BeeObservation, filled to the default config's sizes, on each peer's topic
-   and waits for all 10 peers to answer with a BeeAction. Same QoS (topics.LOCKSTEP), same
-   executor style (EventsExecutor driven by spin_once), same number of steps.
+0. decide: one process per policy (greedy, then hdrl) that does what an agent does before its
+   first answer (its imports, the policy loaded: `*_agent_ready_s` from process start), then
+   times `policy.act` on one bee's observations of a default-config episode
+   (`*_decide_ms_p50`, `_p99`). Alone on the machine, before the rest.
+1. rounds (`--rounds`, default 3) of three runs, interleaved and in another order each round,
+   because this machine's speed drifts by 2x within minutes; every figure is the median over
+   the rounds, and each ratio the median of the rounds' ratios (`per_round`):
+   - service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
+     10 agent processes, the markers as they are). Per-step latency is the world's own
+     `step_seconds` (observations out to step applied); steps/s is steps / the world's
+     episode wall time, which also covers what the world does after `step_seconds` stops the
+     clock (the markers). The RSS of the agent processes is sampled from /proc.
+   - service_learned: the same world with `--policy hdrl`, the shipped learned policy (ONNX
+     Runtime in each agent process): what a learned agent costs the lockstep.
+   - pingpong: one hub process and 10 peer processes, bare rclpy. Each step the hub publishes
+     a real bee_interfaces/BeeObservation, filled to the default config's sizes, on each
+     peer's topic and waits for all 10 peers to answer with a BeeAction. Same QoS
+     (topics.LOCKSTEP), same executor style (EventsExecutor driven by spin_once), same steps.
+2. service_no_markers, once: the world with `bee_sim.ros.markers.grid_markers` patched, in
+   this bench's launcher only, to return an empty MarkerArray: what the markers cost.
+3. realtime_learned (`--realtime-steps`, default 2000; 0 skips it): the world at `--rate`
+   (default 50 Hz) with hdrl agents; its late actions.
 
 For each run, the CPU time (utime + stime, from /proc) of every process over the timed steps
 is reported per step and role (`*_cpu_ms_per_step_*`). When the machine has fewer cores than
@@ -26,11 +35,13 @@ processes, the step is bounded by that total over the number of cores, so the CP
 explains most of the latency ratio. RSS is sampled every 0.2 s during the timed steps, and PSS
 is read once at the end (shared libraries counted once).
 
-The goals (issue 12), each a ratio to its peer measured in the same run: the service with
-greedy agents at >= 0.85x the ping-pong's steps/s with a p99 <= 1.5x the ping-pong's, and the
-service with learned agents at >= 0.5x the service with greedy agents; `goal_met` is all three.
-The service authenticates every message (issue 11): the ping-pong does not, so the ratio
-includes that cost.
+The goals (issue 12), each a ratio to its peer measured in the same rounds: the service with
+greedy agents at >= 0.85x the ping-pong's steps/s with a p99 <= 1.5x the ping-pong's; the
+service with learned agents at >= 0.5x the service with greedy agents; learned agents ready
+in < 3 s and deciding in <= 1 ms p99; and --rate 50 with learned agents over 2,000 steps with
+0 late actions. `goal_met` is all of them. The service authenticates and checks every message
+(issue 11) and its agents run a policy: the ping-pong does neither, so the ratios include
+that cost.
 
 Both use Fast DDS shared memory on one host. Anything that deletes /dev/shm/fastrtps_* files
 by pattern while the bench runs breaks its live runs, which then time out with "no hello from
@@ -179,7 +190,62 @@ def run_hub(steps: int, out: str) -> int:
     return 0
 
 
+def run_decide(policy: str, steps: int) -> int:
+    """What an agent process does before its first answer (imports, the policy loaded), then
+    `policy.act` on one bee's observations of a greedy episode, each timed. Prints JSON."""
+    from bee_sim.core import World, generate
+    from bee_sim.policies import make_policy
+    from bee_sim.ros import agent_node  # noqa: F401 - what an agent imports
+    cfg = load_config(None)
+    t = time.perf_counter()
+    pol = make_policy(policy, cfg, seed=7)
+    load_s = time.perf_counter() - t
+    print("ready", flush=True)
+    world = World(cfg.replace(**{"env.horizon": steps}), [generate(cfg, 7)])
+    greedy = make_policy("greedy", cfg)
+    seconds = []
+    while world.t < world.horizon:
+        obs = world.obs
+        for i in range(world.N):
+            one = type(obs)(**{k: (v[:, i:i + 1] if k != "orphan_ids" else v)
+                               for k, v in vars(obs).items()})
+            t = time.perf_counter()
+            pol.act(one)
+            seconds.append(time.perf_counter() - t)
+        world.step(*greedy.act(obs))
+    ms = np.asarray(seconds[world.N:]) * 1000  # the first decisions warm the caches
+    print(json.dumps({"load_s": load_s, "decide_ms_p50": float(np.percentile(ms, 50)),
+                      "decide_ms_p99": float(np.percentile(ms, 99)), "decisions": len(ms)}),
+          flush=True)
+    return 0
+
+
 # --------------------------------------------------------------------------- measuring
+
+KINDS = ["pingpong", "service", "service_learned"]
+
+
+def decide(policy: str, prefix: str) -> dict:
+    """An agent's start-up (process start to its policy loaded) and its decisions, alone."""
+    t = time.monotonic()
+    proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--role", "decide",
+                             "--policy", policy, "--steps", "200"], stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout is not None
+    ready = None
+    for line in proc.stdout:
+        if line.strip() == "ready":
+            ready = time.monotonic() - t
+        elif line.startswith("{"):
+            got = json.loads(line)
+    if proc.wait() != 0 or ready is None:
+        raise RuntimeError(f"the decide run of {policy} failed")
+    return {f"{prefix}_agent_ready_s": round(ready, 3),
+            f"{prefix}_policy_load_s": round(got["load_s"], 3),
+            f"{prefix}_decide_ms_p50": round(got["decide_ms_p50"], 3),
+            f"{prefix}_decide_ms_p99": round(got["decide_ms_p99"], 3),
+            f"{prefix}_decisions": got["decisions"]}
+
 
 def domains(n: int = 4) -> list[int]:
     """The ROS domain of each of the n runs: ROS_DOMAIN_ID for all of them if it is set, else
@@ -389,12 +455,21 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--horizon", type=int, default=500, help="steps per run (default 500)")
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--role", choices=["bench", "hub", "peer"], default="bench",
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="interleaved rounds of the three runs compared (default 3); "
+                             "each figure is the median over the rounds")
+    parser.add_argument("--realtime-steps", type=int, default=2000,
+                        help="steps of the real-time run with learned agents (0: none)")
+    parser.add_argument("--rate", type=float, default=50.0, help="its rate (Hz, default 50)")
+    parser.add_argument("--policy", default="hdrl", help=argparse.SUPPRESS)
+    parser.add_argument("--role", choices=["bench", "hub", "peer", "decide"], default="bench",
                         help=argparse.SUPPRESS)
     parser.add_argument("--peer", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=500, help=argparse.SUPPRESS)
     parser.add_argument("--out", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.role == "decide":
+        sys.exit(run_decide(args.policy, args.steps))
     if args.role == "peer":
         sys.exit(run_peer(args.peer))
     if args.role == "hub":
@@ -403,69 +478,89 @@ def main() -> None:
     cfg = load_config(None)
     if cfg.env.bees != N_PEERS:
         sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")
-    ros2 = shutil.which("ros2")
-    if ros2 is None:
+    if shutil.which("ros2") is None:
         sys.exit("bench_service: ros2 is not on PATH: source install/setup.bash first")
-    domain = domains()
+    domain = domains(len(KINDS) + 2)
     world_args = ["--no-record", "--quiet", "--seed", str(args.seed), "--horizon",
                   str(args.horizon)]
+    world = ["ros2", "run", "bee_sim", "world", *world_args]
     t_start = time.monotonic()
     result: dict = {"bench": "service", "config": cfg.source, "agents": N_PEERS,
-                    "horizon": args.horizon, "seed": args.seed,
+                    "horizon": args.horizon, "seed": args.seed, "rounds": args.rounds,
                     "cpus": os.cpu_count(), "python": platform.python_version(),
                     "machine": platform.machine(), "kernel": platform.release(),
                     "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
                     "fastdds_builtin_transports": os.environ.get("FASTDDS_BUILTIN_TRANSPORTS",
                                                                  "default (SHM + UDPv4)"),
                     "load_avg_1min_at_start": round(os.getloadavg()[0], 2)}
+    for policy in ("greedy", "hdrl"):  # an agent's start-up and decisions, alone
+        result.update(decide(policy, "learned" if policy == "hdrl" else "greedy"))
+    runs: dict[str, list[dict]] = {k: [] for k in KINDS}
     with tempfile.TemporaryDirectory(prefix="bench_service_") as tmp:
         tmp = Path(tmp)
-        svc, cmd = service("service", ["ros2", "run", "bee_sim", "world", *world_args],
-                           domain[0], tmp)
-        result.update(svc)
-        result["command_service"] = cmd + " --summary-json <tmp>/service.json"
-        nm, cmd = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
-                          domain[1], tmp)
-        result.update(nm)
-        result["command_service_no_markers"] = (f"{sys.executable} -c '<world main with "
-                                                f"grid_markers -> empty MarkerArray>' "
-                                                f"{' '.join(world_args)}")
-        ln, cmd = service("service_learned", ["ros2", "run", "bee_sim", "world", *world_args,
-                                              "--policy", "hdrl"], domain[2], tmp)
-        result.update(ln)
-        result["command_service_learned"] = cmd + " --summary-json <tmp>/service_learned.json"
-        pp, hub_cmd, peer_cmd = pingpong(args.horizon, domain[3], tmp)
-        result.update(pp)
-        result["command_pingpong_hub"] = hub_cmd + " --out <tmp>/pingpong.json"
-        result["command_pingpong_peers"] = peer_cmd
-    s50, p50 = result["service_step_ms_p50"], result["pingpong_step_ms_p50"]
-    result["ratio_service_p50_over_pingpong_p50"] = round(s50 / p50, 2)
-    result["ratio_service_p99_over_pingpong_p99"] = round(
-        result["service_step_ms_p99"] / result["pingpong_step_ms_p99"], 2)
-    result["service_overhead_ms_per_step_p50"] = round(s50 - p50, 3)
-    result["ratio_service_wall_per_step_over_pingpong"] = round(
-        result["pingpong_steps_per_s"] / result["service_steps_per_s"], 2)
-    result["ratio_service_steps_per_s_over_pingpong"] = round(
-        result["service_steps_per_s"] / result["pingpong_steps_per_s"], 3)
-    result["ratio_learned_steps_per_s_over_service"] = round(
-        result["service_learned_steps_per_s"] / result["service_steps_per_s"], 3)
+        commands = {"service": " ".join(world), "service_learned": " ".join(world)
+                    + " --policy hdrl"}
+        for r in range(args.rounds):  # interleaved, each round in another order
+            for kind in KINDS[r % len(KINDS):] + KINDS[:r % len(KINDS)]:
+                if kind == "pingpong":
+                    out, hub_cmd, peer_cmd = pingpong(args.horizon, domain[0], tmp)
+                    commands["pingpong_hub"], commands["pingpong_peers"] = hub_cmd, peer_cmd
+                else:
+                    extra = ["--policy", "hdrl"] if kind == "service_learned" else []
+                    out, _ = service(kind, [*world, *extra], domain[KINDS.index(kind)], tmp)
+                runs[kind].append(out)
+                print(f"bench_service: round {r + 1}/{args.rounds}: {kind} "
+                      f"{out[f'{kind}_steps_per_s']} steps/s", file=sys.stderr, flush=True)
+        nm, _ = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
+                        domain[len(KINDS)], tmp)
+        if args.realtime_steps:
+            rt, _ = service("realtime_learned", ["ros2", "run", "bee_sim", "world",
+                                                 "--no-record", "--quiet", "--seed",
+                                                 str(args.seed), "--horizon",
+                                                 str(args.realtime_steps), "--rate",
+                                                 str(args.rate), "--policy", "hdrl"],
+                            domain[len(KINDS) + 1], tmp)
+            commands["realtime_learned"] = (f"ros2 run bee_sim world --no-record --quiet --seed "
+                                            f"{args.seed} --horizon {args.realtime_steps} "
+                                            f"--rate {args.rate} --policy hdrl")
+    for rounds in runs.values():  # the median of each figure over the rounds
+        result.update({k: round(float(np.median([x[k] for x in rounds])), 3)
+                       for k in rounds[0]})
+    result.update(nm)
+    paired = [{"service_over_pingpong_steps_per_s": s["service_steps_per_s"]
+               / p["pingpong_steps_per_s"],
+               "service_over_pingpong_p99": s["service_step_ms_p99"] / p["pingpong_step_ms_p99"],
+               "learned_over_service_steps_per_s": ln["service_learned_steps_per_s"]
+               / s["service_steps_per_s"]}
+              for p, s, ln in zip(runs["pingpong"], runs["service"], runs["service_learned"],
+                                  strict=True)]
+    result["per_round"] = [{k: round(v, 3) for k, v in r.items()} for r in paired]
+    ratio = {k: round(float(np.median([r[k] for r in paired])), 3) for k in paired[0]}
+    result["ratio_service_steps_per_s_over_pingpong"] = ratio["service_over_pingpong_steps_per_s"]
+    result["ratio_service_p99_over_pingpong_p99"] = ratio["service_over_pingpong_p99"]
+    result["ratio_learned_steps_per_s_over_service"] = ratio["learned_over_service_steps_per_s"]
+    result["ratio_service_cpu_over_pingpong_cpu"] = round(
+        result["service_cpu_ms_per_step_total"] / result["pingpong_cpu_ms_per_step_total"], 2)
     goals = {"service steps/s >= 0.85x the ping-pong's":
              result["ratio_service_steps_per_s_over_pingpong"] >= 0.85,
              "service p99 <= 1.5x the ping-pong's":
              result["ratio_service_p99_over_pingpong_p99"] <= 1.5,
              "learned agents' steps/s >= 0.5x greedy agents'":
-             result["ratio_learned_steps_per_s_over_service"] >= 0.5}
+             result["ratio_learned_steps_per_s_over_service"] >= 0.5,
+             "learned agents start in < 3 s": result["learned_agent_ready_s"] < 3.0,
+             "learned agents decide in <= 1 ms p99": result["learned_decide_ms_p99"] <= 1.0}
+    if args.realtime_steps:
+        result.update(rt)
+        goals[f"--rate {args.rate:g} holds over {args.realtime_steps} steps with learned "
+              f"agents (0 late)"] = (rt["realtime_learned_late_actions"] == 0
+                                     and rt["realtime_learned_steps"] == args.realtime_steps)
     result["goals"] = goals
     result["goal_met"] = all(goals.values())
     # the markers are published after step_seconds stops the clock (at 10 Hz at most), so
-    # their cost is the difference in the untimed part; the p50 difference of these two runs,
-    # which differ only in the markers, is this machine's run-to-run noise
+    # their cost is the difference in the untimed part
     result["markers_ms_per_step"] = round(result["service_untimed_ms_per_step"]
                                           - result["service_no_markers_untimed_ms_per_step"], 3)
-    result["noise_p50_ms_between_the_two_service_runs"] = round(
-        abs(s50 - result["service_no_markers_step_ms_p50"]), 3)
-    result["ratio_service_cpu_over_pingpong_cpu"] = round(
-        result["service_cpu_ms_per_step_total"] / result["pingpong_cpu_ms_per_step_total"], 2)
+    result["commands"] = commands
     result["bench_runtime_s"] = round(time.monotonic() - t_start, 1)
     print(json.dumps(result, indent=1))
 

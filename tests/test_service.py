@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -213,3 +214,16 @@ def test_the_readme_path_source_install_setup_bash_alone_runs_and_records(tmp_pa
                          timeout=120, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     assert read_recording(bag).summary().complete
+
+
+def test_a_hung_teardown_does_not_keep_a_finished_process_alive():
+    """Fast DDS can deadlock tearing a participant down (eProsima/Fast-DDS#6502); a finished
+    process arms exit_within first, so it leaves with its own exit code anyway."""
+    hang = ("import sys, time; from bee_sim.ros.node_util import exit_within; "
+            "exit_within(0.5, 3, 'world'); time.sleep(60)")  # the teardown that never returns
+    t = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", hang], check=False, capture_output=True,
+                          text=True, timeout=30)
+    assert done.returncode == 3, done.stderr
+    assert time.monotonic() - t < 20
+    assert "the DDS teardown has hung" in done.stderr

@@ -247,7 +247,9 @@ class AgentNode(Node):
         flower = int(obs.task_ids[0, 0, a - HARVEST]) if a >= HARVEST else -1
         claim = None
         if scores is not None:
-            wanted = np.flatnonzero(scores[0, 0] > 0)
+            # only scores that can win (bee_sim.core.claims.resolve_claims): a claim of
+            # nothing above the threshold would cost the step a claim window for no adoption
+            wanted = np.flatnonzero(scores[0, 0] > self.cfg.retask.adopt_threshold)
             wanted = wanted[obs.orphan_ids[0, wanted] >= 0]
             if wanted.size:
                 claim = self.sign.own(OrphanClaim(

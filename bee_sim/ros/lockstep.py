@@ -109,8 +109,9 @@ class Lockstep:
                 return True
             return all(i in inbox.actions or self.peers.is_lost(i) for i in active)
 
-        spin_until(executor, all_in, max(0.0, deadline - time.monotonic()),
-                   tick=0.001 if hold else 0.002, on_tick=resend)
+        # every answer wakes the executor: the tick only paces the resends and the lost checks
+        spin_until(executor, all_in, max(0.0, deadline - time.monotonic()), tick=0.05,
+                   on_tick=resend)
         if hold:
             spin_until(executor, lambda: False, max(0.0, deadline - time.monotonic()))
         acts = np.full((1, w.N), DO_NOTHING, dtype=np.int64)

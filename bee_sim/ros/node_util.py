@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+
+TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
 
 
 def make_executor(node):
@@ -31,6 +35,24 @@ def spin_until(executor, done: Callable[[], bool], timeout: float, tick: float =
         if on_tick is not None:
             on_tick()
     return True
+
+
+def exit_within(seconds: float, code: int, who: str) -> None:
+    """Exit with `code` after `seconds` even if the DDS teardown that follows hangs.
+
+    Fast DDS can deadlock while a participant goes away: a receive thread removing a departed
+    peer holds the discovery lock and waits for the event thread, which waits for that lock to
+    assert liveliness (seen here at the end of an episode; eProsima/Fast-DDS#6502). By then a
+    process's work is done (the summary written, the recording closed): only the teardown is
+    left, so it must not keep the process alive."""
+    def leave() -> None:
+        log(who, f"the DDS teardown has hung for {seconds:.0f} s (a Fast DDS deadlock); "
+                 f"exiting anyway")
+        sys.stdout.flush()
+        os._exit(code)
+    timer = threading.Timer(seconds, leave)
+    timer.daemon = True
+    timer.start()
 
 
 def sigterm_as_interrupt() -> None:
@@ -87,22 +109,25 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
     nothing has to reap them."""
     executor = make_executor(node)
     started = time.monotonic()
+    code = 0
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=tick)
             if on_tick is not None:
                 on_tick()
             if done():
-                return 0
+                break
             if world_gone():
                 log(who, "the world is gone; exiting")
-                return 0
+                break
             if not joined() and time.monotonic() - started > startup_timeout:
                 log(who, f"no world after {startup_timeout:.0f} s; exiting")
-                return 1
+                code = 1
+                break
     finally:
+        exit_within(TEARDOWN_S, getattr(node, "exit_code", code) or code, who)
         node.destroy_node()
-    return 0
+    return code
 
 
 # ---------------------------------------------------------------- ROS conventions

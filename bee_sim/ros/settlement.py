@@ -45,7 +45,7 @@ class ClaimSettlement:
             step=step, orphans=[int(f) for f in w.obs.orphan_ids[0]],
             active=[int(i) for i in np.flatnonzero(active[0])], claimers=claimers)))
         spin_until(executor, lambda: self.inbox.assignment is not None, self.claim_timeout,
-                   tick=0.001)
+                   tick=0.05)  # the answer wakes the executor
         if self.inbox.assignment is None:
             if not self.retask_silent_logged:
                 log("world", f"step {step}: no answer from the retask node; the world "

@@ -45,6 +45,8 @@ from .convert import action_reader, brief_msg, scenario_to_msg, summary_msg
 from .lockstep import Lockstep
 from .markers import Markers
 from .node_util import (
+    TEARDOWN_S,
+    exit_within,
     forwarded_ros_args,
     log,
     make_executor,
@@ -300,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
             node.record.close()
         code = 1
     finally:
+        exit_within(TEARDOWN_S + 5.0, code, "world")  # the agents get 5 s to leave first
         children.reap()
         if node is not None and args.no_spawn:
             remove_key_files(key_folder(args, keys), keys)
