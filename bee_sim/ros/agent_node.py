@@ -247,8 +247,9 @@ class AgentNode(Node):
         flower = int(obs.task_ids[0, 0, a - HARVEST]) if a >= HARVEST else -1
         claim = None
         if scores is not None:
-            # only scores that can win (bee_sim.core.claims.resolve_claims): a claim of
-            # nothing above the threshold would cost the step a claim window for no adoption
+            # only the orphans it scores above the adopt threshold: a lower score never wins
+            # (bee_sim.core.claims.resolve_claims), and claiming it would cost the step a
+            # claim window for nothing
             wanted = np.flatnonzero(scores[0, 0] > self.cfg.retask.adopt_threshold)
             wanted = wanted[obs.orphan_ids[0, wanted] >= 0]
             if wanted.size:
