@@ -3,7 +3,8 @@ process in the run's ROS domain, beside a running world (docs/ros.md, "Threat mo
 
 The attacker reads what anyone in the domain can (the run id and the step, from a bee's
 observations) and sends what it likes: actions and claims in a bee's name, a claim of a million
-flowers, observations from the future. The score must be exactly the in-process one and every
+flowers, observations from the future, bytes that are no message, a real observation's bytes
+with a forged MAC. The score must be exactly the in-process one and every
 forged message counted as rejected. Two worlds in one domain, and one in a namespace, each play
 their own episode; a paused agent carries on or is lost by the rules; agents see only their
 own bee.
@@ -39,17 +40,22 @@ pub_claim = node.create_publisher(OrphanClaim, topics.CLAIMS.name, topics.CLAIMS
 pub_obs = node.create_publisher(BeeObservation, obs.name, obs.qos)
 FUTURE = 10 ** 9
 seen = {"run": None, "step": 0}
+forged = os.urandom(32)
 
 def sniff(m):  # what anyone in the domain reads: the run id and the step
     if m.step < FUTURE and not m.ended:
         seen["run"], seen["step"] = m.run, int(m.step)
+        if len(m.task_ids) and bytes(m.mac) != forged:
+            seen["last"] = m  # a real observation, to send again with a forged MAC
 
 node.create_subscription(BeeObservation, obs.name, sniff, obs.qos)
-forged = os.urandom(32)
 end = time.monotonic() + float(sys.argv[1])
 graph, huge_sent = None, 0.0
 while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.005)
+    try:
+        rclpy.spin_once(node, timeout_sec=0.005)
+    except Exception:  # our own junk bytes, heard back, do not deserialize
+        pass
     run, s = seen["run"], seen["step"]
     if run is None:
         continue
@@ -66,6 +72,11 @@ while time.monotonic() < end:
                             mac=forged)):                                            # hijack
         (pub_claim if isinstance(msg, OrphanClaim) else pub_act).publish(msg)
     pub_obs.publish(BeeObservation(step=FUTURE, bee=2, run=run, mac=forged))        # deafen
+    pub_act.publish(os.urandom(48))                       # bytes that are no message at all
+    pub_obs.publish(bytes(4) + os.urandom(40))
+    if "last" in seen:  # the bytes of a real observation, with the MAC forged: they fit the
+        seen["last"].mac = forged  # layout agents read in place (bee_sim.ros.wire)
+        pub_obs.publish(seen["last"])
     pub_obs.publish(BeeObservation(step=s + 1, bee=2, run=run, bee_state=[1.0], mac=forged))
     if graph is not None and time.monotonic() - huge_sent > 2:  # 200,000 flowers (2.4 MB)
         pub_claim.publish(OrphanClaim(step=s + 1, bee=1, flowers=list(range(200_000)),
@@ -114,7 +125,9 @@ def test_forged_actions_claims_and_observations_are_rejected_and_change_nothing(
                  "rejected an oversized claim on bee 1's topic",
                  "rejected an unauthenticated claim from bee 0",           # the retask node
                  "rejected an oversized claim from bee 1",
-                 "rejected an unauthenticated observation from the world's topics"):  # bee 2
+                 "rejected a malformed action on bee 2's topic",             # junk bytes
+                 "rejected an unauthenticated observation from the world's topics",  # bee 2
+                 "rejected a malformed observation from the world's topics"):
         assert stderr.count(kind) == 1, f"{kind!r} should be logged once"
     assert "claim window" not in stderr, "the world's own claim windows must pass"
     # need to know: each agent hears its brief, its observations and the orphan list, no more
