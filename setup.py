@@ -62,6 +62,7 @@ setup(
             "bee-sim = bee_sim.cli:main",
             "world = bee_sim.ros.world_node:main",
             "agent = bee_sim.ros.agent_node:main",
+            "agents = bee_sim.ros.agent_node:main_many",
             "retask = bee_sim.ros.retask_node:main",
             "inspect = bee_sim.ros.inspect_main:main",
             "replay = bee_sim.ros.replay_main:main",

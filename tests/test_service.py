@@ -66,6 +66,55 @@ def test_tiny_run_adopts_orphans_through_the_retask_node(tmp_path):
     assert result["score"]["orphans_adopted"] == in_process("tiny", 3).score.orphans_adopted > 0
 
 
+def test_several_bees_per_process_play_the_in_process_episode(tmp_path):
+    """`--bees-per-process 3`: 4 bees in 2 `agents` processes, each bee still its own node
+    with its own key: the same actions and score as in process."""
+    summary = tmp_path / "s.json"
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "3", "--horizon", "120",
+                                      "--bees-per-process", "3", "--no-record", "--quiet",
+                                      "--summary-json", str(summary)),
+                            env=ros_env(), stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        agents = sorted(cmdline(p).split("--bees ")[1].split()[0]
+                        for p in children_of(proc.pid) if "/agents --bees" in cmdline(p))
+        assert agents == ["0-2", "3-3"], agents
+        assert proc.wait(timeout=120) == 0
+    finally:
+        stop(proc)
+    result = json.loads(summary.read_text())
+    expected = in_process("tiny", 3, "env.horizon=120")
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+    assert expected.score.orphans_adopted > 0 and result["late_actions"] == 0
+
+
+def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    summary = tmp_path / "s.json"
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "1", "--horizon", "400",
+                                      "--set", "failures.fraction=0.0", "--rate", "100",
+                                      "--bees-per-process", "2", "--no-record",
+                                      "--summary-json", str(summary), "--quiet"),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_line(proc, "the episode starts", 60)
+        time.sleep(0.5)
+        victim = next(p for p in children_of(proc.pid) if "--bees 2-3" in cmdline(p))
+        os.kill(victim, signal.SIGKILL)
+        lines = wait_for_line(proc, "bee 3 is lost", 20)
+        assert proc.wait(timeout=60) == 3, lines
+        result = json.loads(summary.read_text())
+        assert result["outcome"].startswith("bees [2, 3] lost"), result["outcome"]
+        score = result["score"]
+        assert score["failures_lost"] == 2 and score["steps"] == 400
+        assert score["orphans_adopted"] > 0, "the lost bees' tasks are retasked"
+    finally:
+        stop(proc)
+        for p in children_of(proc.pid):
+            os.kill(p, signal.SIGKILL)
+
+
 def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     summary = tmp_path / "s.json"

@@ -1,4 +1,6 @@
-"""One bee as one process: `ros2 run bee_sim agent --bee 3`.
+"""One bee as one process: `ros2 run bee_sim agent --bee 3`; or several bees' nodes in one
+process, each the same node with its own topics, key and policy state:
+`ros2 run bee_sim agents --bees 0-3` (the world's `--bees-per-process`).
 
 The agent knows only what its bee may know (docs/ros.md, "Need to know"): its brief (the rules,
 its start, its own task set), its own observations, and the shared orphan list. It answers each
@@ -7,8 +9,8 @@ step with one action on its own topic and, when it wants orphans, one claim to t
 Every message it hears is checked before it is used: of its run, signed with its bee's key (or
 the run key, for the orphan list), of the right bee, sizes and steps in range. Anything else is
 rejected and counted (the world's summary adds the count up); nothing crashes the agent. It
-exits when the world says its bee is gone (with the cause), when the episode is over, or when
-the world goes silent.
+exits when the world says its bee is gone (with the cause; with several bees, when all are),
+when the episode is over, or when the world goes silent.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from .auth import (
     Signer,
     add_credential_arguments,
     load_credentials,
+    load_many,
 )
 from .convert import (
     action_layout,
@@ -277,23 +280,75 @@ def _why(bee: int, ended: str) -> str:
             }.get(ended, f"bee {bee} has failed ({ended})")
 
 
-def main(argv: list[str] | None = None) -> int:
-    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
-    parser = argparse.ArgumentParser(prog="agent", description="One bee of the bee_sim service.")
-    parser.add_argument("--bee", type=int, default=None, help="the bee this process plays")
+def _parser(many: bool) -> argparse.ArgumentParser:
+    if many:
+        parser = argparse.ArgumentParser(prog="agents", description=(
+            "Several bees of the bee_sim service in one process, each its own node (its own "
+            "topics, key and policy state), sharing one executor."))
+        parser.add_argument("--bees", required=True, metavar="A-B",
+                            help="the bees this process plays, e.g. 0-3 or 0,2,5")
+    else:
+        parser = argparse.ArgumentParser(prog="agent",
+                                         description="One bee of the bee_sim service.")
+        parser.add_argument("--bee", type=int, default=None, help="the bee this process plays")
     parser.add_argument("--policy", default=None,
                         help="random, greedy, hdrl, ddqn, pg, ... (default: the policy the "
                              "world names)")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
                         help="weights of a learned policy (default checkpoints/<policy>.pt, "
                              "or .onnx for hdrl and the -onnx policies)")
-    add_credential_arguments(parser, "this bee's key file, from the world's --key-dir "
-                                     "(--no-spawn)")
+    add_credential_arguments(parser, "a bee's key file, from the world's --key-dir "
+                                     "(--no-spawn)" + ("; once per bee" if many else ""),
+                             many=many)
     parser.add_argument("--world-timeout", type=float, default=5.0,
                         help="exit when the world has been silent this long (s)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="exit when no world has appeared after this long (s)")
-    args = parser.parse_args(own)
+    return parser
+
+
+def bee_list(spec: str) -> list[int]:
+    """`0-3,7` -> [0, 1, 2, 3, 7]; raises ValueError in one line."""
+    bees: list[int] = []
+    try:
+        for part in spec.split(","):
+            lo, _, hi = part.partition("-")
+            bees += range(int(lo), int(hi or lo) + 1)
+    except ValueError:
+        raise ValueError(f"--bees: expected bees like 0-3 or 0,2,5, got {spec!r}") from None
+    if not bees or len(set(bees)) != len(bees) or min(bees) < 0:
+        raise ValueError(f"--bees: expected distinct bees like 0-3 or 0,2,5, got {spec!r}")
+    return bees
+
+
+def _play(nodes: list[AgentNode], who: str, args: argparse.Namespace) -> int:
+    """Follow the world until each bee's episode is over (or the world is gone); the exit
+    status is the worst of the bees'."""
+    def world_gone() -> bool:
+        live = [n for n in nodes if n.ended is None]
+        if not live:
+            return False
+        silent = time.monotonic() - max(n.last_heard for n in live)
+        return any(n.world.gone for n in live) or (
+            any(n.last_step >= 0 for n in live) and silent > args.world_timeout)
+
+    code = follow_world(nodes, who, world_gone,
+                        joined=lambda: all(n.policy is not None for n in nodes),
+                        startup_timeout=args.startup_timeout,
+                        done=lambda: all(n.ended is not None for n in nodes))
+    for node in nodes:
+        if node.ended is not None:
+            counts = node.rejections
+            if node.ended != _why(node.bee, "over") or counts.count or counts.foreign:
+                log(f"bee {node.bee}", f"{node.ended}; exiting ({counts.count} messages "
+                                       f"rejected, {counts.foreign} of other runs ignored)")
+    ended = [n.exit_code for n in nodes if n.ended is not None]
+    return max(ended) if len(ended) == len(nodes) else code
+
+
+def main(argv: list[str] | None = None) -> int:
+    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
+    args = _parser(many=False).parse_args(own)
 
     def body() -> int:
         try:
@@ -313,23 +368,32 @@ def main(argv: list[str] | None = None) -> int:
             print(f"agent: error: the credentials are for bee {creds.bee}, not bee {bee}",
                   file=sys.stderr)
             return 2
-        node = AgentNode(bee, creds, args.policy, args.checkpoint)
-        who = f"bee {bee}"
+        return _play([AgentNode(bee, creds, args.policy, args.checkpoint)], f"bee {bee}", args)
 
-        def world_gone() -> bool:
-            silent = time.monotonic() - node.last_heard
-            return node.world.gone or (node.last_step >= 0 and silent > args.world_timeout)
+    return run_main(body)
 
-        code = follow_world(node, who, world_gone, joined=lambda: node.policy is not None,
-                            startup_timeout=args.startup_timeout,
-                            done=lambda: node.ended is not None)
-        if node.ended is not None:
-            counts = node.rejections
-            if node.ended != _why(bee, "over") or counts.count or counts.foreign:
-                log(who, f"{node.ended}; exiting ({counts.count} messages rejected, "
-                         f"{counts.foreign} of other runs ignored)")
-            return node.exit_code
-        return code
+
+def main_many(argv: list[str] | None = None) -> int:
+    """`ros2 run bee_sim agents --bees 0-3`: the nodes of several bees in one process (what a
+    component container would hold), so a large world needs few processes. Each node is the
+    one `agent` runs: decentralised, with its own topics, key and policy state."""
+    own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
+    args = _parser(many=True).parse_args(own)
+
+    def body() -> int:
+        try:
+            bees = bee_list(args.bees)
+            creds = {c.bee: c for c in load_many(args)}
+        except (ValueError, CredentialsError) as exc:
+            print(f"agents: error: {exc}", file=sys.stderr)
+            return 2
+        if sorted(creds) != sorted(bees):
+            print(f"agents: error: the credentials are for bees {sorted(creds)}, not "
+                  f"{sorted(bees)}", file=sys.stderr)
+            return 2
+        rclpy.init(args=["agents", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
+        nodes = [AgentNode(b, creds[b], args.policy, args.checkpoint) for b in bees]
+        return _play(nodes, f"bees {args.bees}", args)
 
     return run_main(body)
 

@@ -97,10 +97,14 @@ class RunKeys:
 
 # ---------------------------------------------------------------- handing them over
 
-def pipe_with(credentials: Credentials) -> int:
-    """A pipe holding the credentials, written and closed; the read end, for a child to
-    inherit (`subprocess.Popen(..., pass_fds=[fd])`). The parent closes it after the spawn."""
-    data = credentials.to_json().encode()
+def pipe_with(credentials: Credentials | list[Credentials]) -> int:
+    """A pipe holding the credentials (one process's, or a list for a process of several
+    bees), written and closed; the read end, for a child to inherit
+    (`subprocess.Popen(..., pass_fds=[fd])`). The parent closes it after the spawn."""
+    if isinstance(credentials, Credentials):
+        data = credentials.to_json().encode()
+    else:
+        data = ("[" + ",".join(c.to_json() for c in credentials) + "]").encode()
     read_fd, write_fd = os.pipe()
     try:
         if len(data) > 60_000:  # a pipe buffer holds 64 KiB: more would block before the spawn
@@ -113,6 +117,15 @@ def pipe_with(credentials: Credentials) -> int:
 
 def read_fd(fd: int) -> Credentials:
     """The credentials from an inherited pipe (read to its end, then closed)."""
+    many = read_fd_many(fd)
+    if len(many) != 1:
+        raise CredentialsError(f"--key-fd {fd}: the credentials of {len(many)} bees, for one "
+                               f"process of one")
+    return many[0]
+
+
+def read_fd_many(fd: int) -> list[Credentials]:
+    """The credentials from an inherited pipe: one process's, or a list (several bees)."""
     chunks = []
     try:
         while chunk := os.read(fd, 65536):
@@ -120,7 +133,13 @@ def read_fd(fd: int) -> Credentials:
         os.close(fd)
     except OSError as exc:
         raise CredentialsError(f"--key-fd {fd}: {exc.strerror or exc}") from None
-    return Credentials.from_json(b"".join(chunks).decode(errors="replace"), f"--key-fd {fd}")
+    text, where = b"".join(chunks).decode(errors="replace"), f"--key-fd {fd}"
+    try:
+        items = json.loads(text)
+    except ValueError:
+        raise CredentialsError(f"{where}: not bee_sim credentials") from None
+    items = items if isinstance(items, list) else [items]
+    return [Credentials.from_json(json.dumps(item), where) for item in items]
 
 
 def write_key_files(folder: Path, keys: RunKeys) -> Path:
@@ -163,10 +182,29 @@ def read_key_file(path: str | os.PathLike) -> Credentials:
         raise CredentialsError(f"{p}: {exc.strerror or exc}") from None
 
 
-def add_credential_arguments(parser: Any, key_file_help: str) -> None:
-    """--key-fd (the world's inherited pipe; not for users) and --key-file."""
+def add_credential_arguments(parser: Any, key_file_help: str, many: bool = False) -> None:
+    """--key-fd (the world's inherited pipe; not for users) and --key-file (once per bee for
+    a process of several, `many`)."""
     parser.add_argument("--key-fd", type=int, default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--key-file", default=None, metavar="PATH", help=key_file_help)
+    parser.add_argument("--key-file", default=[] if many else None, metavar="PATH",
+                        action="append" if many else "store", help=key_file_help)
+
+
+def load_many(args: Any) -> list[Credentials]:
+    """Agent credentials for a process of several bees: `--key-fd` (a list from the world) or
+    one `--key-file` per bee."""
+    if args.key_fd is not None:
+        many = read_fd_many(args.key_fd)
+    elif args.key_file:
+        many = [read_key_file(p) for p in args.key_file]
+    else:
+        raise CredentialsError("no credentials: the world hands them to the agent processes "
+                               "it starts; for one started by hand (world --no-spawn) pass "
+                               "--key-file <key-dir>/bee_<i>.key once per bee")
+    for c in many:
+        if c.role != "agent":
+            raise CredentialsError(f"the credentials are for {c.role}, not agent")
+    return many
 
 
 def load_credentials(args: Any, role: str, started: tuple[str, str], key_file: str

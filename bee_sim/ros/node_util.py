@@ -16,10 +16,12 @@ from rclpy.experimental import EventsExecutor
 TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
 
 
-def make_executor(node):
-    """The EventsExecutor, driven by spin_once: about 3x the steps/s of the default."""
+def make_executor(*nodes):
+    """The EventsExecutor, driven by spin_once: about 3x the steps/s of the default. Several
+    nodes of one process (several bees) share it."""
     executor = EventsExecutor()
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     return executor
 
 
@@ -106,8 +108,9 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                  done: Callable[[], bool] = lambda: False) -> int:
     """Spin a process that follows the world: exit 0 once the world is gone (or `done()`, the
     caller says why), 1 if it never came. Agents and the retask node leave by themselves;
-    nothing has to reap them."""
-    executor = make_executor(node)
+    nothing has to reap them. `node` may be a list: the nodes of several bees."""
+    nodes = node if isinstance(node, list) else [node]
+    executor = make_executor(*nodes)
     started = time.monotonic()
     code = 0
     try:
@@ -125,8 +128,9 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                 code = 1
                 break
     finally:
-        exit_within(TEARDOWN_S, getattr(node, "exit_code", code) or code, who)
-        node.destroy_node()
+        exit_within(TEARDOWN_S, max(code, *(getattr(n, "exit_code", 0) for n in nodes)), who)
+        for n in nodes:
+            n.destroy_node()
     return code
 
 

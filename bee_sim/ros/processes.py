@@ -1,5 +1,6 @@
-"""The agent and retask processes a world starts (`ros2 run bee_sim agent --bee i`, `retask`),
-and their reaping on every way out: success, Ctrl-C, SIGTERM and error."""
+"""The agent and retask processes a world starts (`ros2 run bee_sim agent --bee i`, or
+`agents --bees 0-3` for several bees in one process, and `retask`), and their reaping on every
+way out: success, Ctrl-C, SIGTERM and error."""
 
 from __future__ import annotations
 
@@ -19,10 +20,11 @@ class Children:
         self.procs: list[subprocess.Popen] = []
         self.agents: dict[int, subprocess.Popen] = {}
 
-    def spawn(self, executable: str, *args: str, credentials: Credentials,
-              ros_args: list[str] | None = None, bee: int | None = None) -> None:
-        """`ros2 run bee_sim <executable> <args>`, a process of the run; its credentials reach
-        it through an inherited pipe (`--key-fd`), which no other process can read."""
+    def spawn(self, executable: str, *args: str, credentials: Credentials | list[Credentials],
+              ros_args: list[str] | None = None, bees: list[int] | None = None) -> None:
+        """`ros2 run bee_sim <executable> <args>`, a process of the run (playing `bees`); its
+        credentials reach it through an inherited pipe (`--key-fd`), which no other process
+        can read."""
         argv = ros2_run(executable, *args, ros_args=ros_args)  # before the pipe: may raise
         fd = pipe_with(credentials)
         try:
@@ -32,11 +34,12 @@ class Children:
         finally:
             os.close(fd)
         self.procs.append(proc)
-        if bee is not None:
+        for bee in bees or ():
             self.agents[bee] = proc
 
     def exited(self, bee: int) -> bool:
-        """Whether the agent process of this bee (started here) has exited."""
+        """Whether the agent process of this bee (started here) has exited: with several bees
+        a process, a killed one takes exactly its own bees."""
         proc = self.agents.get(bee)
         return proc is not None and proc.poll() is not None
 

@@ -185,6 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", default=None, metavar="OUT.gif", help="also draw the episode")
     p.add_argument("--no-spawn", action="store_true",
                    help="do not start agents and retask here (they run elsewhere)")
+    p.add_argument("--bees-per-process", type=_positive, default=1, metavar="K",
+                   help="agent processes of K bees each (`agents --bees`), each bee its own "
+                        "node; default 1: one process per bee")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="real time: one step every 1/HZ s; late actions are late")
     p.add_argument("--step-timeout", type=float, default=2.0,
@@ -206,6 +209,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 def _play(node: WorldNode, args: argparse.Namespace, children: Children, record: Path | None,
           keys: RunKeys, ros_args: list[str]) -> dict[str, Any]:
     """Start-up, the episode, and what it prints: the process's way to an outcome."""
@@ -220,9 +233,16 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     else:
         forward = forwarded_ros_args(ros_args)
         children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
-        for i in range(world.N):
-            children.spawn("agent", "--bee", str(i), credentials=keys.for_bee(i),
-                           ros_args=forward, bee=i)
+        k = args.bees_per_process
+        for first in range(0, world.N, k):
+            group = list(range(first, min(first + k, world.N)))
+            if k == 1:
+                children.spawn("agent", "--bee", str(first), credentials=keys.for_bee(first),
+                               ros_args=forward, bees=group)
+            else:  # several bees in one process, each still its own node
+                children.spawn("agents", "--bees", f"{group[0]}-{group[-1]}",
+                               credentials=[keys.for_bee(i) for i in group],
+                               ros_args=forward, bees=group)
     log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
                  f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
                  f"the retask node")
