@@ -255,7 +255,10 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     wall = time.monotonic() - t0
     result = node.finish(interrupted=False)
     s = world.score(0)
-    print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {world.N} agent processes, "
+    k = args.bees_per_process
+    agents = (f"{world.N} agent processes" if k == 1
+              else f"{world.N} bees in {-(-world.N // k)} agent processes")
+    print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {agents}, "
           f"{s.steps} steps in {wall:.1f} s ({s.steps / max(wall, 1e-9):.0f} steps/s)")
     print(s.summary())
     print(f"service     {node.late} late actions, {node.rejected} rejected messages, "
