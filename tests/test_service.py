@@ -89,6 +89,17 @@ def test_several_bees_per_process_play_the_in_process_episode(tmp_path):
     assert expected.score.orphans_adopted > 0 and result["late_actions"] == 0
 
 
+def test_the_large_preset_plays_its_in_process_episode_with_few_processes(tmp_path):
+    """40 bees in 4 processes (one process each, 42 DDS participants, often never starts on
+    one host: docs/ros.md): the distributed episode is the in-process one."""
+    result, _ = run_world(tmp_path, "--config", "large_40", "--horizon", "25",
+                          "--bees-per-process", "10", "--no-record", timeout=180)
+    expected = in_process("large_40", 7, "env.horizon=25")
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+    assert result["late_actions"] == 0 and expected.score.orphans > 0
+
+
 def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     summary = tmp_path / "s.json"

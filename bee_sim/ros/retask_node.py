@@ -119,7 +119,9 @@ class RetaskNode(Node):
             self.hears.add(bee)
             return
         now = max(self.world_step, self.last_step)
-        if not now < msg.step <= now + CLAIM_STEPS_AHEAD:
+        if msg.step <= now:  # a settled step's claim again (an answer to a resend): only late
+            return
+        if msg.step > now + CLAIM_STEPS_AHEAD:
             self.rejections(bee, "a claim out of step", f"step {msg.step}, the world is at "
                                                         f"{now + 1}")
             return
