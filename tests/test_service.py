@@ -287,3 +287,11 @@ def test_a_hung_teardown_does_not_keep_a_finished_process_alive():
     assert done.returncode == 3, done.stderr
     assert time.monotonic() - t < 20
     assert "the DDS teardown has hung" in done.stderr
+    # the hang as Fast DDS does it: blocked in C with the GIL held, so no Python thread runs
+    hold = ("import ctypes, sys; from bee_sim.ros.node_util import exit_within; "
+            "exit_within(0.5, 3, 'world'); ctypes.PyDLL(None).sleep(60)")
+    t = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", hold], check=False, capture_output=True,
+                          text=True, timeout=30)
+    assert done.returncode == 1 and time.monotonic() - t < 20, done.stderr
+    assert "Timeout" in done.stderr  # faulthandler's dump of the hung stacks

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -46,7 +47,11 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     peer holds the discovery lock and waits for the event thread, which waits for that lock to
     assert liveliness (seen here at the end of an episode; eProsima/Fast-DDS#6502). By then a
     process's work is done (the summary written, the recording closed): only the teardown is
-    left, so it must not keep the process alive."""
+    left, so it must not keep the process alive.
+
+    The hang can hold the GIL (rclpy's `destroy_node` blocks inside C++), and then no Python
+    thread runs: 2 s later faulthandler's own C thread dumps the stacks and exits with status 1
+    instead."""
     def leave() -> None:
         log(who, f"the DDS teardown has hung for {seconds:.0f} s (a Fast DDS deadlock); "
                  f"exiting anyway")
@@ -55,6 +60,7 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     timer = threading.Timer(seconds, leave)
     timer.daemon = True
     timer.start()
+    faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
 
 
 def sigterm_as_interrupt() -> None:
