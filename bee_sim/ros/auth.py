@@ -115,15 +115,6 @@ def pipe_with(credentials: Credentials | list[Credentials]) -> int:
     return read_fd
 
 
-def read_fd(fd: int) -> Credentials:
-    """The credentials from an inherited pipe (read to its end, then closed)."""
-    many = read_fd_many(fd)
-    if len(many) != 1:
-        raise CredentialsError(f"--key-fd {fd}: the credentials of {len(many)} bees, for one "
-                               f"process of one")
-    return many[0]
-
-
 def read_fd_many(fd: int) -> list[Credentials]:
     """The credentials from an inherited pipe: one process's, or a list (several bees)."""
     chunks = []
@@ -190,40 +181,46 @@ def add_credential_arguments(parser: Any, key_file_help: str, many: bool = False
                         action="append" if many else "store", help=key_file_help)
 
 
+def _handed(args: Any, missing: str) -> list[Credentials]:
+    """What `--key-fd` or `--key-file` (once, or once per bee) hands over; `missing` is the
+    error when neither is given."""
+    if args.key_fd is not None:
+        return read_fd_many(args.key_fd)
+    files = args.key_file if isinstance(args.key_file, list) else [args.key_file]
+    if not any(files):
+        raise CredentialsError(missing)
+    return [read_key_file(p) for p in files]
+
+
+def _of_role(many: list[Credentials], role: str) -> list[Credentials]:
+    for c in many:
+        if c.role != role:
+            raise CredentialsError(f"the credentials are for {c.role}, not {role}")
+    return many
+
+
 def load_many(args: Any) -> list[Credentials]:
     """Agent credentials for a process of several bees: `--key-fd` (a list from the world) or
     one `--key-file` per bee."""
-    if args.key_fd is not None:
-        many = read_fd_many(args.key_fd)
-    elif args.key_file:
-        many = [read_key_file(p) for p in args.key_file]
-    else:
-        raise CredentialsError("no credentials: the world hands them to the agent processes "
-                               "it starts; for one started by hand (world --no-spawn) pass "
-                               "--key-file <key-dir>/bee_<i>.key once per bee")
-    for c in many:
-        if c.role != "agent":
-            raise CredentialsError(f"the credentials are for {c.role}, not agent")
-    return many
+    return _of_role(_handed(args, "no credentials: the world hands them to the agent "
+                                  "processes it starts; for one started by hand (world "
+                                  "--no-spawn) pass --key-file <key-dir>/bee_<i>.key once per "
+                                  "bee"), "agent")
 
 
 def load_credentials(args: Any, role: str, started: tuple[str, str], key_file: str
                      ) -> Credentials:
     """The credentials `--key-fd` or `--key-file` hand a process of role `role`; refused when
-    there are none or they are another role's. `started` names the processes in the error
-    (e.g. ("the agents", "an agent")), `key_file` the file to pass."""
-    if args.key_fd is not None:
-        creds = read_fd(args.key_fd)
-    elif args.key_file is not None:
-        creds = read_key_file(args.key_file)
-    else:
-        them, one = started
-        raise CredentialsError(f"no credentials: the world hands them to {them} it starts; for "
-                               f"{one} started by hand (world --no-spawn) pass --key-file "
-                               f"<key-dir>/{key_file}")
-    if creds.role != role:
-        raise CredentialsError(f"the credentials are for {creds.role}, not {role}")
-    return creds
+    there are none, more than one process's, or another role's. `started` names the
+    processes in the error (e.g. ("the agents", "an agent")), `key_file` the file to pass."""
+    them, one = started
+    many = _of_role(_handed(args, f"no credentials: the world hands them to {them} it starts; "
+                                  f"for {one} started by hand (world --no-spawn) pass "
+                                  f"--key-file <key-dir>/{key_file}"), role)
+    if len(many) != 1:
+        raise CredentialsError(f"--key-fd {args.key_fd}: the credentials of {len(many)} bees, "
+                               f"for one process of one")
+    return many[0]
 
 
 # ---------------------------------------------------------------- the MAC of a message

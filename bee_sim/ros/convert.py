@@ -89,6 +89,17 @@ def observation_to_msg(obs: Observation, bee: int, step: int, cell: tuple[int, i
         action_mask=_u8(obs.action_mask[b, i]), resend=resend, orphans_step=orphans_step)
 
 
+def observation_layout(run: str, max_tasks: int) -> Layout:
+    """The bytes of a run's BeeObservation: the config's sizes, `ended` empty."""
+    K = max_tasks
+    template = BeeObservation(
+        bee_state=_f32(np.zeros(len(BeeFeature))), task_ids=_i32(np.zeros(K)),
+        tasks=_f32(np.zeros(K * len(FlowerFeature))), task_mask=_u8(np.zeros(K)),
+        action_mask=_u8(np.zeros(n_actions(K))), run=run,
+        mac=array.array("B", bytes(MAC_BYTES)))
+    return Layout(BeeObservation, template)
+
+
 class ObservationsOut:
     """Every bee's observation of a step as signed bytes (bee_sim.ros.wire), filled from the
     core's arrays for all bees at once: for each bee, the bytes of what observation_to_msg
@@ -96,20 +107,10 @@ class ObservationsOut:
 
     def __init__(self, obs: Observation, run: str, index: int = 0):
         self.index = index
-        self.layout = self.layout_for(run, obs.tasks.shape[2])
+        self.layout = observation_layout(run, obs.tasks.shape[2])
         n_bees = obs.bee.shape[1]
         self.records = self.layout.records(n_bees)
         self.records["bee"] = np.arange(n_bees)
-
-    @staticmethod
-    def layout_for(run: str, max_tasks: int) -> Layout:
-        K = max_tasks
-        template = BeeObservation(
-            bee_state=_f32(np.zeros(len(BeeFeature))), task_ids=_i32(np.zeros(K)),
-            tasks=_f32(np.zeros(K * len(FlowerFeature))), task_mask=_u8(np.zeros(K)),
-            action_mask=_u8(np.zeros(n_actions(K))), run=run,
-            mac=array.array("B", bytes(MAC_BYTES)))
-        return Layout(BeeObservation, template)
 
     def fill(self, obs: Observation, step: int, rows: np.ndarray, cols: np.ndarray,
              orphans_step: int) -> None:
@@ -143,7 +144,7 @@ def action_reader(run: str) -> Reader:
 def observation_reader(run: str, max_tasks: int) -> Reader:
     """Reads the observations of run `run` in place (the config's sizes, `ended` empty), and
     any other bytes the slow way."""
-    return Reader(BeeObservation, ObservationsOut.layout_for(run, max_tasks))
+    return Reader(BeeObservation, observation_layout(run, max_tasks))
 
 
 def observation_from_msg(msg: Any, max_tasks: int,
