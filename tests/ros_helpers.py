@@ -17,11 +17,15 @@ _ids = itertools.count()
 def ros_env(**extra: str) -> dict[str, str]:
     """The environment with a ROS_DOMAIN_ID no other test (or test run) is using.
 
+    Domains 1-101 only: a higher one puts the participants' UDP ports (7400 + 250 x domain
+    and up) in Linux's ephemeral range (32768-60999), where any socket on the machine may hold
+    one first (the ROS 2 docs, "The ROS_DOMAIN_ID").
+
     Tests that kill processes pass FASTDDS_BUILTIN_TRANSPORTS=UDPv4: a process killed with
     SIGKILL then leaves no Fast DDS files in /dev/shm, so there is nothing to clean up (and
     deleting shared-memory files by pattern would break other live runs on this machine).
     """
-    domain = 1 + (os.getpid() * 7 + next(_ids)) % 200
+    domain = 1 + (os.getpid() * 7 + next(_ids)) % 101
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", **extra)
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env

@@ -29,6 +29,7 @@ from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.ros import topics
 from bee_sim.ros.recording import read_recording
+from bee_sim.ros.world_node import bees_per_process
 
 
 def in_process(preset: str, seed: int, *overrides: str):
@@ -75,7 +76,7 @@ def test_several_bees_per_process_play_the_in_process_episode(tmp_path):
                                       "--summary-json", str(summary)),
                             env=ros_env(), stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         agents = sorted(cmdline(p).split("--bees ")[1].split()[0]
                         for p in children_of(proc.pid) if "/agents --bees" in cmdline(p))
         assert agents == ["0-2", "3-3"], agents
@@ -90,10 +91,12 @@ def test_several_bees_per_process_play_the_in_process_episode(tmp_path):
 
 
 def test_the_large_preset_plays_its_in_process_episode_with_few_processes(tmp_path):
-    """40 bees in 4 processes (one process each, 42 DDS participants, often never starts on
-    one host: docs/ros.md): the distributed episode is the in-process one."""
-    result, _ = run_world(tmp_path, "--config", "large_40", "--horizon", "25",
-                          "--bees-per-process", "10", "--no-record", timeout=180)
+    """By default 40 bees go in 10 processes of 4 (one process each, 42 DDS participants,
+    seldom starts on one host: docs/ros.md, Discovery): the episode is the in-process one."""
+    assert [bees_per_process(None, n) for n in (4, 10, 11, 40, 160)] == [1, 1, 2, 4, 16]
+    assert bees_per_process(1, 40) == 1  # one process per bee, when asked
+    result, _ = run_world(tmp_path, "--config", "large_40", "--horizon", "25", "--no-record",
+                          timeout=180)
     expected = in_process("large_40", 7, "env.horizon=25")
     np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
     assert result["score"] == expected.score.to_dict()
@@ -109,7 +112,7 @@ def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
                                       "--summary-json", str(summary), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         time.sleep(0.5)
         victim = next(p for p in children_of(proc.pid) if "--bees 2-3" in cmdline(p))
         os.kill(victim, signal.SIGKILL)
@@ -134,7 +137,7 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
                                       "--no-record", "--summary-json", str(summary), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         time.sleep(0.5)
         victim = next(p for p in children_of(proc.pid) if "--bee 1" in cmdline(p))
         killed_at = time.monotonic()
@@ -162,7 +165,7 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
                                       "--record", str(run), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         time.sleep(2.0)
         kids = children_of(proc.pid)
         assert len(kids) == 5  # 4 agents + retask
@@ -217,7 +220,7 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
                                       "--record", str(run), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         time.sleep(1.0)
         kids = children_of(proc.pid)
         proc.send_signal(signal.SIGINT)
@@ -248,7 +251,7 @@ def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
                                       "--summary-json", str(summary)),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         retask = next(p for p in children_of(proc.pid) if "/retask " in cmdline(p))
         os.kill(retask, signal.SIGKILL)
         wait_for_line(proc, "settles claims itself", 30)

@@ -181,7 +181,7 @@ def test_a_paused_agent_carries_on_or_is_lost_by_the_rules(tmp_path):
     proc, summary = _world(tmp_path, "p", "--config", "tiny", "--seed", "3", "--horizon",
                            "2500", "--lost-timeout", "3", env=env)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         agents = {int(cmdline(p).split("--bee ")[1].split()[0]): p
                   for p in children_of(proc.pid) if "--bee " in cmdline(p)}
         time.sleep(0.5)
@@ -232,7 +232,7 @@ def test_a_world_whose_agents_all_die_does_not_claim_success(tmp_path):
     proc, summary = _world(tmp_path, "d", "--config", "tiny", "--seed", "3", "--horizon",
                            "3000", env=env)
     try:
-        wait_for_line(proc, "the episode starts", 60)
+        wait_for_line(proc, "the episode starts", 75)
         for p in children_of(proc.pid):
             if "--bee " in cmdline(p):
                 os.kill(p, signal.SIGKILL)

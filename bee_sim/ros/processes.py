@@ -16,7 +16,8 @@ from .auth import Credentials, pipe_with
 class Children:
     """The processes this world started; `reap()` stops them (SIGTERM, then SIGKILL)."""
 
-    def __init__(self) -> None:
+    def __init__(self, env: dict[str, str] | None = None) -> None:
+        self.env = env  # None: this process's own
         self.procs: list[subprocess.Popen] = []
         self.agents: dict[int, subprocess.Popen] = {}
 
@@ -30,7 +31,7 @@ class Children:
         try:
             at = len(argv) - (len(ros_args) + 1 if ros_args else 0)
             argv[at:at] = ["--key-fd", str(fd)]
-            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, pass_fds=(fd,))
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, pass_fds=(fd,), env=self.env)
         finally:
             os.close(fd)
         self.procs.append(proc)

@@ -38,10 +38,11 @@ from bee_sim.core import World, generate
 from bee_sim.policies import make_policy
 from bee_sim.render import GifRecorder
 
-from . import topics
+from . import discovery, topics
 from .auth import Credentials, RunKeys, Signer, remove_key_files, write_key_files
 from .bag import check_bag_path
 from .convert import action_reader, brief_msg, scenario_to_msg, summary_msg
+from .discovery import DiscoveryServer
 from .lockstep import Lockstep
 from .markers import Markers
 from .node_util import (
@@ -59,6 +60,8 @@ from .processes import Children
 from .record_hook import RecordHook
 from .settlement import ClaimSettlement
 from .validation import Inbox, Rejections
+
+MOST_PROCESSES = 10  # agent processes by default: DDS discovery grows with their square
 
 # node parameters (`--ros-args -p seed:=3`), each the same as its command-line option
 PARAMETERS = {"seed": int, "horizon": int, "policy": str, "rate": float, "config": str}
@@ -185,9 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", default=None, metavar="OUT.gif", help="also draw the episode")
     p.add_argument("--no-spawn", action="store_true",
                    help="do not start agents and retask here (they run elsewhere)")
-    p.add_argument("--bees-per-process", type=_positive, default=1, metavar="K",
+    p.add_argument("--bees-per-process", type=_positive, default=None, metavar="K",
                    help="agent processes of K bees each (`agents --bees`), each bee its own "
-                        "node; default 1: one process per bee")
+                        f"node; default: one process per bee up to {MOST_PROCESSES} bees, "
+                        f"else K so that {MOST_PROCESSES} processes hold them (docs/ros.md, "
+                        "Discovery)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="real time: one step every 1/HZ s; late actions are late")
     p.add_argument("--step-timeout", type=float, default=2.0,
@@ -204,6 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--key-dir", default=None, metavar="DIR",
                    help="with --no-spawn: where the agents' key files go (default "
                         "runs/keys/<run>)")
+    p.add_argument("--discovery-server", nargs="?", type=_discovery_server, default=None,
+                   const=DiscoveryServer(), metavar="[IPV4:]PORT",
+                   help="host the run's Fast DDS discovery server (default 127.0.0.1:11811) "
+                        "and start the agents and the retask node as its clients: for worlds "
+                        "of many processes (docs/ros.md, Discovery)")
     p.add_argument("--summary-json", default=None, help="also write the final score as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -217,6 +227,19 @@ def _positive(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+def bees_per_process(asked: int | None, n_bees: int) -> int:
+    """K as asked, else 1 up to MOST_PROCESSES bees and the fewest K that keeps the agent
+    processes to MOST_PROCESSES: with 40 one-bee processes discovery on one host stalls."""
+    return asked or -(-n_bees // MOST_PROCESSES)
+
+
+def _discovery_server(text: str) -> DiscoveryServer:
+    try:
+        return DiscoveryServer.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _play(node: WorldNode, args: argparse.Namespace, children: Children, record: Path | None,
@@ -233,7 +256,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     else:
         forward = forwarded_ros_args(ros_args)
         children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
-        k = args.bees_per_process
+        k = bees_per_process(args.bees_per_process, world.N)
         for first in range(0, world.N, k):
             group = list(range(first, min(first + k, world.N)))
             if k == 1:
@@ -243,6 +266,10 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
                 children.spawn("agents", "--bees", f"{group[0]}-{group[-1]}",
                                credentials=[keys.for_bee(i) for i in group],
                                ros_args=forward, bees=group)
+    if args.discovery_server is not None:
+        at = args.discovery_server.address
+        log("world", f"discovery: this world is the Fast DDS discovery server at {at}; a "
+                     f"process started by hand joins with ROS_DISCOVERY_SERVER={at}")
     log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
                  f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
                  f"the retask node")
@@ -255,7 +282,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     wall = time.monotonic() - t0
     result = node.finish(interrupted=False)
     s = world.score(0)
-    k = args.bees_per_process
+    k = bees_per_process(args.bees_per_process, world.N)
     agents = (f"{world.N} agent processes" if k == 1
               else f"{world.N} bees in {-(-world.N // k)} agent processes")
     print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {agents}, "
@@ -291,8 +318,17 @@ def main(argv: list[str] | None = None) -> int:
     own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(own)
     sigterm_as_interrupt()
+    warning = discovery.domain_warning()
+    if warning:
+        log("world", warning)
+    server = args.discovery_server
+    try:  # before rclpy.init: the participant reads its profile when it is made
+        profile = server.host_here() if server is not None else None
+    except ValueError as exc:
+        print(f"world: error: {exc}", file=sys.stderr)
+        return 2
     rclpy.init(args=["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    children = Children()
+    children = Children(env=server.client_env() if server is not None else None)
     node = None
     code = 1
     try:
@@ -332,6 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        discovery.remove(profile)
     return code
 
 
