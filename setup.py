@@ -41,6 +41,7 @@ setup(
         "onnx-export": ONNX_EXPORT,
         "milp": MILP,
         "study": STUDY,
+        "ray": ["ray"],                    # bee-sim evaluate --backend ray
         "all": [*ROS, *ONNX_EXPORT, *STUDY],
         "dev": ["pytest", "ruff", "mypy", "types-PyYAML", "rosbags"],  # rosbags: 2nd bag reader
     },

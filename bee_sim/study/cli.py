@@ -1,7 +1,8 @@
 """`bee-sim evaluate`, registered into bee_sim.cli by `register(subparsers, load_run=None)`.
 
     bee-sim evaluate --config config/experiment.yaml [--set horizons=[100,200]] [--out DIR]
-                     [--workers N] [--fresh] [--quiet] [--publish [DIR]]
+                     [--workers N] [--backend local|ray [--address HOST:PORT]] [--fresh]
+                     [--quiet] [--publish [DIR]]
 
 `evaluate` writes its results and its cell cache into the run folder (the experiment's
 `out`, e.g. runs/study/paper, or --out); only `--publish` copies the results (not the cache)
@@ -47,6 +48,12 @@ def register(subparsers: Any, load_run: LoadRun | None = None) -> None:
                     "study.json, not the cell cache) to DIR (default: results/<name>)")
     ev.add_argument("--workers", type=int, default=None,
                     help="worker processes (default: the file's `workers`; 0 = every core)")
+    ev.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="where the cells run: local worker processes (default) or a Ray "
+                    "cluster (docs/deploy.md)")
+    ev.add_argument("--address", default=None, metavar="HOST:PORT",
+                    help="with --backend ray: the cluster's head (default: RAY_ADDRESS, or "
+                    "a new local cluster)")
     ev.add_argument("--fresh", action="store_true", help="ignore cached cells")
     ev.add_argument("--quiet", action="store_true", help="no progress lines")
     ev.set_defaults(func=partial(cmd_evaluate, load_run=load_run))
@@ -58,7 +65,8 @@ def cmd_evaluate(args: argparse.Namespace, load_run: LoadRun | None = None) -> i
     workers = args.workers if args.workers is not None else exp.workers
     log = None if args.quiet else sys.stderr
     try:
-        run = run_study(exp, out, workers=workers or None, fresh=args.fresh, log=log)
+        run = run_study(exp, out, workers=workers or None, fresh=args.fresh, log=log,
+                        backend=args.backend, address=args.address)
     except KeyboardInterrupt:
         print(f"evaluate: interrupted; finished cells are cached in {out / 'cells'}; run the "
               f"same command to resume", file=sys.stderr)

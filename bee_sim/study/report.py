@@ -71,7 +71,8 @@ def write_results(exp: Experiment, run: StudyRun, out: Path, command: str,
     if recordings:
         written.append(_recordings(out / "recordings.md", recordings))
     meta = {"experiment": exp.to_dict(), "command": command, "wall_s": run.wall_s,
-            "workers": run.workers, "cells_run": run.cells_run,
+            "workers": run.workers, "backend": run.backend, "nodes": run.nodes,
+            "cells_run": run.cells_run,
             "cells_cached": run.cells_cached, "skipped": run.skipped,
             "cell_seconds": run.cell_seconds, "python": platform.python_version(),
             "machine": platform.machine(), "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
@@ -143,7 +144,9 @@ def _report(exp: Experiment, run: StudyRun, command: str, sections: list[str],
               f"{exp.scenarios} held-out scenarios (seeds {exp.seed}…"
               f"{exp.seed + exp.scenarios - 1}) × {exp.runs} runs per cell"),
              f"- models: {', '.join(name(m) for m in exp.models if m not in run.skipped)}",
-             (f"- this run: {run.wall_s:.1f} s wall on {run.workers} worker(s), "
+             (f"- this run: {run.wall_s:.1f} s wall on "
+              + (f"a Ray cluster of {len(run.nodes)} node(s), {run.workers} CPUs, "
+                 if run.backend == "ray" else f"{run.workers} worker(s), ") +
               f"{run.cells_run} cells run, {run.cells_cached} from the cache; the cells' "
               f"own times add up to {sum(run.cell_seconds.values()):.0f} s")]
     for m, why in run.skipped.items():

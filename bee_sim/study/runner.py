@@ -26,6 +26,7 @@ import numpy as np
 from ..milp import MilpError, solver_available
 from ..policies import BUILTIN, make_policy, takes_checkpoint
 from .cells import MILP, Cell, cell_key, checkpoint_digest, run_cell
+from .ray_backend import run_on_ray
 from .spec import Experiment
 
 
@@ -38,6 +39,8 @@ class StudyRun:
     wall_s: float
     workers: int
     cell_seconds: dict[str, float] = field(default_factory=dict)
+    backend: str = "local"
+    nodes: dict[str, int] = field(default_factory=dict)  # Ray: cells run on each node
 
 
 def available(exp: Experiment, model: str) -> str | None:
@@ -60,8 +63,10 @@ def plan_cells(exp: Experiment, skip: set[str] = frozenset()) -> list[Cell]:
 
 
 def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: bool = False,
-              log: TextIO | None = sys.stderr) -> StudyRun:
-    """Run (or load from the cache) every cell of `exp`; returns all records."""
+              log: TextIO | None = sys.stderr, backend: str = "local",
+              address: str | None = None) -> StudyRun:
+    """Run (or load from the cache) every cell of `exp`; returns all records. `backend`
+    "ray" runs the cells on the Ray cluster at `address` instead of local processes."""
     t0 = time.perf_counter()
     say: Callable[[str], None] = (lambda s: print(s, file=log, flush=True)) if log else \
         (lambda s: None)
@@ -87,8 +92,10 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
             done[c], seconds[c.id] = hit
     todo = [c for c in cells if c not in done]
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-    say(f"evaluate: {len(cells)} cells ({len(done)} cached, {len(todo)} to run on "
-        f"{n_workers} worker{'s' * (n_workers > 1)}); results in {out}")
+    where = (f"the Ray cluster at {address or 'the default address'}" if backend == "ray"
+             else f"{n_workers} worker{'s' * (n_workers > 1)}")
+    say(f"evaluate: {len(cells)} cells ({len(done)} cached, {len(todo)} to run on {where}); "
+        f"results in {out}")
     progress = _Progress(len(todo), n_workers, say)
 
     def finish(c: Cell, recs: list[dict], secs: float) -> None:
@@ -96,7 +103,12 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
         done[c], seconds[c.id] = recs, secs
         progress.done(c, recs, secs)
 
-    if todo and n_workers == 1:
+    nodes: dict[str, int] = {}
+    if todo and backend == "ray":
+        n_workers, per_node = run_on_ray(exp, todo, address, finish)
+        nodes = dict(sorted(per_node.items()))
+        say(f"evaluate: cells per Ray node: {nodes}")
+    elif todo and n_workers == 1:
         for c in todo:
             s0 = time.perf_counter()
             finish(c, run_cell(exp, c), time.perf_counter() - s0)
@@ -118,7 +130,7 @@ def run_study(exp: Experiment, out: Path, workers: int | None = None, fresh: boo
     records = [r for c in cells for r in done[c]]
     return StudyRun(records=records, skipped=skipped, cells_run=len(todo),
                     cells_cached=len(cells) - len(todo), wall_s=time.perf_counter() - t0,
-                    workers=n_workers, cell_seconds=seconds)
+                    workers=n_workers, cell_seconds=seconds, backend=backend, nodes=nodes)
 
 
 def _timed(exp: Experiment, cell: Cell) -> tuple[list[dict], float]:
