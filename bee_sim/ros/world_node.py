@@ -361,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
             node.record.close()
         code = 1
     finally:
+        discovery.remove(profile)  # read when the participant was made
         exit_within(TEARDOWN_S + 5.0, code, "world")  # the agents get 5 s to leave first
         children.reap()
         if node is not None and args.no_spawn:
@@ -368,7 +369,6 @@ def main(argv: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        discovery.remove(profile)
     return code
 
 
