@@ -131,3 +131,4 @@ def test_processes_started_by_hand_join_with_the_variable_and_only_with_it(tmp_p
     code, stderr = _by_hand(tmp_path / "plain", env, {}, "8")
     assert code == 1, stderr[-3000:]
     assert "no hello from agents [0, 1, 2, 3] and the retask node" in stderr
+    assert f"with ROS_DISCOVERY_SERVER=127.0.0.1:{_port(env)}?)" in stderr  # what to check

@@ -47,10 +47,10 @@ class Peers:
         return (len(self.hello_agents) == self.n_bees and self.hello_retask
                 and len(self.retask_hears) == self.n_bees)
 
-    def wait(self, executor, timeout: float, spawned: bool,
+    def wait(self, executor, timeout: float, hint: str,
              relatch: Callable[[], None]) -> None:
         """Spin until every peer has said hello; `relatch()` every second for peers that
-        joined before discovery. Raises TimeoutError naming who is missing."""
+        joined before discovery. Raises TimeoutError naming who is missing, and `hint`."""
         last = time.monotonic()
 
         def keep_latching() -> None:
@@ -67,9 +67,7 @@ class Peers:
             parts = ([f"no hello from {' and '.join(who)}"] if who else []) + \
                 ([f"the retask node hears no claims from bees {deaf}"]
                  if self.hello_retask and deaf else [])
-            raise TimeoutError(f"{'; '.join(parts)} after {timeout:.0f} s"
-                               + ("" if spawned else " (started with --no-spawn: are they running "
-                                                     "in this ROS_DOMAIN_ID?)"))
+            raise TimeoutError(f"{'; '.join(parts)} after {timeout:.0f} s{hint}")
 
     # ------------------------------------------------------------------ the episode
 

@@ -123,14 +123,14 @@ class WorldNode(Node):
             self.publish(topic, msg)
         self.latched.append((topics.ORPHANS, self.lockstep.publish_orphans()))
 
-    def wait_for_peers(self, executor, spawned: bool, timeout: float) -> None:
+    def wait_for_peers(self, executor, hint: str, timeout: float) -> None:
         """Until every agent and the retask node said hello; the scenario and the briefs go
         out again every second meanwhile (not recorded twice), for peers that joined before
         discovery."""
         def relatch() -> None:
             for topic, msg in self.latched:
                 self.pubs[topic.name].publish(msg)
-        self.peers.wait(executor, timeout, spawned, relatch=relatch)
+        self.peers.wait(executor, timeout, hint, relatch=relatch)
 
     @property
     def late(self) -> int:
@@ -229,6 +229,15 @@ def _positive(text: str) -> int:
     return value
 
 
+def _no_peers_hint(args: argparse.Namespace) -> str:
+    """What to check when peers started by hand never came."""
+    if not args.no_spawn:
+        return ""
+    server = args.discovery_server
+    joins = f" and with ROS_DISCOVERY_SERVER={server.address}" if server is not None else ""
+    return f" (started with --no-spawn: are they running in this ROS_DOMAIN_ID{joins}?)"
+
+
 def bees_per_process(asked: int | None, n_bees: int) -> int:
     """K as asked, else 1 up to MOST_PROCESSES bees and the fewest K that keeps the agent
     processes to MOST_PROCESSES: with 40 one-bee processes discovery on one host stalls."""
@@ -273,7 +282,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
                  f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
                  f"the retask node")
-    node.wait_for_peers(executor, not args.no_spawn, args.startup_timeout)
+    node.wait_for_peers(executor, _no_peers_hint(args), args.startup_timeout)
     log("world", "every agent is ready; the episode starts")
     node.peers.start_clock()
     frames = GifRecorder(args.render) if args.render else None
