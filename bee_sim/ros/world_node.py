@@ -255,6 +255,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
           keys: RunKeys, ros_args: list[str]) -> dict[str, Any]:
     """Start-up, the episode, and what it prints: the process's way to an outcome."""
     world = node.world
+    k = bees_per_process(args.bees_per_process, world.N)
     executor = make_executor(node)
     node.announce()
     if args.no_spawn:
@@ -265,7 +266,6 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     else:
         forward = forwarded_ros_args(ros_args)
         children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
-        k = bees_per_process(args.bees_per_process, world.N)
         for first in range(0, world.N, k):
             group = list(range(first, min(first + k, world.N)))
             if k == 1:
@@ -291,7 +291,6 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     wall = time.monotonic() - t0
     result = node.finish(interrupted=False)
     s = world.score(0)
-    k = bees_per_process(args.bees_per_process, world.N)
     agents = (f"{world.N} agent processes" if k == 1
               else f"{world.N} bees in {-(-world.N // k)} agent processes")
     print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {agents}, "
