@@ -7,6 +7,7 @@ import pytest
 from conftest import hand_scenario
 
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, in_reach
+from bee_sim.core.reach import steps_until_reach
 
 E_MAX = 2000
 
@@ -53,6 +54,16 @@ def test_reach_wraps_columns_but_not_rows():
     assert in_reach(2, 0, 2, 5, 6)          # and the first the last
     assert not in_reach(0, 3, 5, 3, 6)      # the top row does not touch the bottom one
 
+
+
+@pytest.mark.parametrize("grid", [1, 2, 3, 4, 6, 12, 40])
+def test_steps_until_reach_is_the_first_column_in_reach_ahead(grid):
+    rows = np.arange(min(grid, 5))
+    br, bc, fr, fc = np.meshgrid(rows, np.arange(grid), rows, np.arange(grid), indexing="ij")
+    expected = np.full(br.shape, -1)
+    for ahead in range(grid - 1, -1, -1):   # step column by column; the nearest wins
+        expected = np.where(in_reach(br, (bc + ahead) % grid, fr, fc, grid), ahead, expected)
+    assert np.array_equal(steps_until_reach(br, bc, fr, fc, grid), expected)
 
 # ---------------------------------------------------------------- harvest and windows
 

@@ -33,13 +33,19 @@ def row_reaches(bee_row: np.ndarray, flower_row: np.ndarray) -> np.ndarray:
 
 def steps_until_reach(bee_row: np.ndarray, bee_col: np.ndarray, flower_row: np.ndarray,
                       flower_col: np.ndarray, grid: int) -> np.ndarray:
-    """Steps of forward travel until the flower is in reach (0 if it is now), or -1 if never."""
-    steps = np.full(np.broadcast_shapes(np.shape(bee_row), np.shape(bee_col),
-                                        np.shape(flower_row), np.shape(flower_col)), -1)
-    for ahead in range(grid - 1, -1, -1):  # smallest wins: fill from the far end
-        col = (bee_col + ahead) % grid
-        steps = np.where(in_reach(bee_row, col, flower_row, flower_col, grid), ahead, steps)
-    return steps
+    """Steps of forward travel until the flower is in reach (0 if it is now), or -1 if never.
+
+    `in_reach` solved for the offset, in O(1) per pair rather than one test per column (the
+    greedy claim scores and the retask features ask it for every bee-orphan pair, each step):
+    with d the forward column distance, a flower in the bee's row is in reach now if d is
+    0, 1 or g - 1 and otherwise one column early, at d - 1; a flower in the next row only
+    straight across, at d; any other row never. `tests/test_rules.py` checks it against
+    stepping `in_reach` column by column.
+    """
+    rows = np.abs(np.asarray(bee_row) - np.asarray(flower_row))
+    d = (np.asarray(flower_col) - np.asarray(bee_col)) % grid
+    same_row = np.where((d <= 1) | (d == grid - 1), 0, d - 1)
+    return np.where(rows == 0, same_row, np.where(rows == 1, d, -1)).astype(np.int64)
 
 
 def in_reach_at(bee_row: int, bee_col: int, flower_row: int, flower_col: int,

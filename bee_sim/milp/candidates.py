@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config import Config
 from ..core.harvest import share
-from ..core.reach import in_reach
+from ..core.reach import in_reach, row_reaches
 from ..core.scenario import NO_FAILURE, Scenario
 
 PAPER, ORACLE = "paper", "oracle"
@@ -80,31 +80,35 @@ def candidates(cfg: Config, scenario: Scenario, variant: str) -> Candidates:
     if variant not in VARIANTS_SOLVED:
         raise ValueError(f"unknown MILP variant {variant!r}: expected one of "
                          f"{', '.join(VARIANTS_SOLVED)}")
-    N, M, T, g = scenario.n_bees, scenario.n_flowers, scenario.horizon, scenario.grid
+    N, T, g = scenario.n_bees, scenario.horizon, scenario.grid
     failures = variant == ORACLE
     active = active_steps(scenario, failures)
     cols = bee_columns(scenario)                                              # (N, T)
-    reach = in_reach(scenario.bee_row[:, None, None], cols[:, :, None],
-                     scenario.flower_row[None, None, :], scenario.flower_col[None, None, :],
-                     g)                                                       # (N, T, M)
     steps = np.arange(T)
-    alive = steps[None, :] < active[:, None]                                  # (N, T)
-    own = scenario.owner[None, :] == np.arange(N)[:, None]                    # (N, M)
-    allowed = own[:, None, :] & np.ones((1, T, 1), bool)
-    adopt = np.zeros_like(allowed)
-    if failures:
-        owner_active = active[scenario.owner]                                 # (M,)
-        orphaned_from = np.where(owner_active < T, owner_active + 1, T)       # first harvest step
-        adopt = (~own[:, None, :]) & (steps[None, :, None] >= orphaned_from[None, None, :])
-        allowed = allowed | adopt
-    in_window = ((scenario.t_min[None, None, :] <= steps[None, :, None])
-                 & (steps[None, :, None] <= scenario.t_max[None, None, :]))
-    frac = share(steps[None, :, None], scenario.t_min[None, None, :],
-                 scenario.t_max[None, None, :], scenario.hard[None, None, :], cfg.flowers)
-    value = frac * scenario.pollen[None, None, :]
-    keep = reach & alive[:, :, None] & allowed & (value > 0)
-    b, t, j = np.nonzero(keep)
+    owner_active = active[scenario.owner]                                     # (M,)
+    orphaned_from = np.where(owner_active < T, owner_active + 1, T)           # first harvest step
+    frac = share(steps[:, None], scenario.t_min[None, :], scenario.t_max[None, :],
+                 scenario.hard[None, :], cfg.flowers)
+    value = frac * scenario.pollen[None, :]                                   # (T, M)
+    in_window = ((scenario.t_min[None, :] <= steps[:, None])
+                 & (steps[:, None] <= scenario.t_max[None, :]))
+    parts = []
+    # one bee at a time, over the flowers its row passes: (T, m) arrays, not (N, T, M)
+    for i in range(N):
+        near = row_reaches(scenario.bee_row[i], scenario.flower_row)
+        if not failures:
+            near &= scenario.owner == i
+        fl = np.flatnonzero(near)
+        reach = in_reach(scenario.bee_row[i], cols[i, :, None], scenario.flower_row[None, fl],
+                         scenario.flower_col[None, fl], g)                    # (T, m)
+        adopt = ((scenario.owner[fl] != i)[None, :]
+                 & (steps[:, None] >= orphaned_from[None, fl]))
+        allowed = (scenario.owner[fl] == i)[None, :] | adopt
+        keep = reach & (steps < active[i])[:, None] & allowed & (value[:, fl] > 0)
+        t, k = np.nonzero(keep)
+        parts.append((np.full(len(t), i), t, fl[k], adopt[t, k]))
+    b, t, j, adopted = (np.concatenate(a) for a in zip(*parts, strict=True))
     return Candidates(variant=variant, bee=b.astype(np.int64), step=t.astype(np.int64),
-                      flower=j.astype(np.int64), pollen=value[0, t, j],
-                      in_window=in_window[0, t, j],
-                      adopt=adopt[b, t, j], active=active, n_bees=N, n_flowers=M, horizon=T)
+                      flower=j.astype(np.int64), pollen=value[t, j], in_window=in_window[t, j],
+                      adopt=adopted, active=active, n_bees=N, n_flowers=scenario.n_flowers,
+                      horizon=T)

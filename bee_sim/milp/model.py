@@ -111,15 +111,18 @@ def build(cfg: Config, cand: Candidates, own_tasks: np.ndarray,
     key = cand.bee * cand.horizon + cand.step
     order = np.lexsort((cand.flower, key))
     at: dict[tuple[int, int], np.ndarray] = {}
+    option_steps: list[list[int]] = [[] for _ in range(cand.n_bees)]  # each bee's, in order
     if E:
         for rows in np.split(order, np.flatnonzero(np.diff(key[order])) + 1):
-            at[(int(cand.bee[rows[0]]), int(cand.step[rows[0]]))] = rows
+            i, t = int(cand.bee[rows[0]]), int(cand.step[rows[0]])
+            at[(i, t)] = rows
+            option_steps[i].append(t)
 
     objective: list[tuple[pulp.LpVariable, float]] = []
     bees: list[BeeModel] = []
     n_bin = E
     for i in range(cand.n_bees):
-        steps = sorted(t for (b, t) in at if b == i)
+        steps = option_steps[i]
         bm = BeeModel(energy=not bool(free[i]))
         bees.append(bm)
         harvest = {t: pulp.lpSum(x[e] for e in at[(i, t)]) for t in steps}

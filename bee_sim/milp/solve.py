@@ -213,9 +213,52 @@ def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp
             warnings.simplefilter("ignore", DeprecationWarning)
             return pulp.PULP_CBC_CMD(logPath=log_path, **kw)
     if name == "highs":
-        return pulp.HiGHS(**kw)
+        return _bulk_highs()(**kw)
     raise MilpError(f"unknown solver {name!r}: expected one of {', '.join(SOLVERS)}")
 
+
+
+def _bulk_highs() -> type:
+    """PuLP's HiGHS, handing the model over in three array calls rather than PuLP's one call
+    per column and per row: at `large_160`'s 2 million columns those calls took five times
+    the solver's own time limit (docs/milp.md, "Size")."""
+    import highspy
+    import pulp
+
+    class BulkHiGHS(pulp.HiGHS):
+        def buildSolverModel(self, lp: pulp.LpProblem) -> None:
+            inf, h = highspy.kHighsInf, lp.solverModel
+            sign = -1.0 if lp.sense == pulp.LpMaximize else 1.0
+            cols = lp.variables()
+            for i, var in enumerate(cols):
+                var.index = i
+            lower = np.array([-inf if v.lowBound is None else v.lowBound for v in cols], float)
+            upper = np.array([inf if v.upBound is None else v.upBound for v in cols], float)
+            cost = np.array([sign * lp.objective.get(v, 0.0) for v in cols], float)
+            h.addCols(len(cols), cost, lower, upper, 0, np.zeros(0, np.int32),
+                      np.zeros(0, np.int32), np.zeros(0))
+            if self.mip:
+                ints = np.array([v.index for v in cols if v.cat == pulp.LpInteger],
+                                np.int32)
+                kind = np.full(len(ints), int(highspy.HighsVarType.kInteger), np.uint8)
+                h.changeColsIntegrality(len(ints), ints, kind)
+            rows = list(lp._constraints.values())
+            starts, index, value = [0], [], []
+            row_lo, row_hi = np.empty(len(rows)), np.empty(len(rows))
+            for i, con in enumerate(rows):
+                con.index = i
+                for var, coef in con.items():
+                    if coef != 0:
+                        index.append(var.index)
+                        value.append(coef)
+                starts.append(len(index))
+                lo, hi = con.getLb(), con.getUb()
+                row_lo[i] = -inf if lo is None else lo
+                row_hi[i] = inf if hi is None else hi
+            h.addRows(len(rows), row_lo, row_hi, len(index), np.array(starts[:-1], np.int32),
+                      np.array(index, np.int32), np.array(value, float))
+
+    return BulkHiGHS
 
 _CBC_RESULT = re.compile(r"^Result - (.*)$", re.MULTILINE)
 _CBC_BOUND = re.compile(r"^(?:Lower|Upper) bound:\s+(-?[0-9.eE+-]+)", re.MULTILINE)
