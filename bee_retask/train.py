@@ -21,6 +21,7 @@ from torch import nn
 from bee_sim.config import Config
 from bee_sim.core import Observation, Scenario, World, generate, play
 from bee_sim.core.claims import NO_WINNER
+from bee_sim.core.reach import row_reaches
 from bee_sim.policies import Policy, make_policy
 
 from .config import RetaskNetConfig
@@ -88,8 +89,24 @@ def _event_labels(world: Config, rc: RetaskNetConfig, sc: Scenario,
         probe.step(actions[t], None)
     feats, elig = pair_features(probe.obs, world, rc)
     bees, slots = np.nonzero(elig[0])
-    if bees.size == 0:
-        return np.zeros((0, feats.shape[-1]), np.float32), np.zeros(0, np.float32)
+    # a bee whose row never reaches the orphan cannot harvest it: adopting it changes no
+    # harvest, so its label is the no-adoption copy's, known without playing it (at 40 bees
+    # this leaves about one pair in fifteen to play)
+    orphan = probe.obs.orphan_ids[0, slots]
+    reaches = row_reaches(probe.bee_row[0, bees], probe.flower_row[0, orphan])
+    y_never = np.float32(rc.label_margin < 0.0)   # gain 0 beats the margin only below 0
+    labels = np.full(bees.size, y_never, np.float32)
+    played = np.flatnonzero(reaches)
+    if played.size:
+        labels[played] = _play_adoptions(world, rc, sc, actions, t_ev, greedy,
+                                         bees[played], slots[played])
+    return feats[0, bees, slots], labels
+
+
+def _play_adoptions(world: Config, rc: RetaskNetConfig, sc: Scenario,
+                    actions: list[np.ndarray], t_ev: int, greedy: Policy,
+                    bees: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """The labels of the given pairs, each played in a copy of its own."""
     P = bees.size
     copies = World(world, [sc] * (P + 1))   # copy P: the baseline, no adoption
     for t in range(t_ev):
@@ -101,8 +118,7 @@ def _event_labels(world: Config, rc: RetaskNetConfig, sc: Scenario,
     copies.end_step(pending, winners=winners)
     play(copies, NoAdoption(greedy))
     pollen = copies.stats["pollen"]
-    y = (pollen[:P] > pollen[P] + rc.label_margin).astype(np.float32)
-    return feats[0, bees, slots], y
+    return (pollen[:P] > pollen[P] + rc.label_margin).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------- fit
