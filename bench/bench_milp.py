@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import resource
@@ -54,7 +55,8 @@ def bench(cfg_name: str | None, horizons: list[int], seeds: list[int], variants:
                                 SolveOptions(solver=solver, time_limit=time_limit))
                     rows.append({"T": T, "seed": seed, "variant": variant, "solver": solver,
                                  "status": sol.status, "objective": sol.objective,
-                                 "bound": round(sol.bound, 6), "gap": round(sol.gap, 6),
+                                 "bound": round(sol.bound, 6),
+                                 "gap": None if math.isinf(sol.gap) else round(sol.gap, 6),
                                  "build_s": round(sol.build_s, 3),
                                  "solve_s": round(sol.solve_s, 3),
                                  "tiebreak_s": round(sol.tiebreak_s, 3),

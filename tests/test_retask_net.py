@@ -71,3 +71,21 @@ def test_counterfactual_labels_are_binary():
     X, Y = counterfactual_labels(cfg.world, cfg.retask_net, [5, 6])
     assert X.shape[0] == Y.shape[0] > 0 and X.shape[1] == DIM
     assert set(np.unique(Y)) <= {0.0, 1.0}
+
+
+def test_pairs_out_of_row_reach_get_the_label_playing_them_gives(monkeypatch):
+    """Labels skip playing a bee whose row never passes the orphan; playing every pair
+    instead must give the same labels."""
+    import bee_retask.train as train
+    cfg = load_learner_config("default")
+    seeds = [900000, 900001, 900002]
+    X, Y = counterfactual_labels(cfg.world, cfg.retask_net, seeds)
+    played = []
+    real = train._play_adoptions
+    monkeypatch.setattr(train, "_play_adoptions",
+                        lambda *a: played.append(len(a[-1])) or real(*a))
+    counterfactual_labels(cfg.world, cfg.retask_net, seeds)
+    assert 0 < sum(played) < len(Y)            # some pairs were not played
+    monkeypatch.setattr(train, "row_reaches", lambda a, b: np.ones(np.shape(a), bool))
+    X_all, Y_all = counterfactual_labels(cfg.world, cfg.retask_net, seeds)
+    assert np.array_equal(X, X_all) and np.array_equal(Y, Y_all)

@@ -64,6 +64,7 @@ from .solve import (
     _make_solver,
     _status_and_bound,
     ready,
+    relative_gap,
 )
 
 LITERAL = "paper_literal"
@@ -313,7 +314,7 @@ def solve_literal(cfg: Config, scenario: Scenario, literal: LiteralOptions | Non
         counted[i] = got
     objective = float(counted.sum())
     bound = objective if status == "optimal" else max(bound, objective)
-    gap = max(bound - objective, 0.0) / max(abs(objective), 1e-9)
+    gap = relative_gap(bound, objective)
     kind = np.full((T, N), DO_NOTHING, dtype=np.int64)
     flower = np.full((T, N), -1, dtype=np.int64)
     kind[et, eb], flower[et, eb] = HARVEST, ef

@@ -12,6 +12,7 @@ episode` and the study's tables need neither. Without PuLP no solver is availabl
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tempfile
@@ -81,7 +82,7 @@ class Solution:
     objective: float          # the solver's objective value (pollen unless priority_weight)
     pollen: float             # the pollen part of the objective
     bound: float              # the solver's best bound on the objective
-    gap: float                # (bound - objective) / max(|objective|, 1e-9)
+    gap: float                # relative_gap(bound, objective); inf: no plan
     build_s: float
     solve_s: float            # the optimisation itself
     tiebreak_s: float         # the paper plan's second stage (earliest optimal plan), if run
@@ -153,7 +154,7 @@ def solve(cfg: Config, scenario: Scenario, variant: str,
             tiebreak_s = time.perf_counter() - t1 - solve_s
     if bound is None or (status == "optimal" and bound < objective):
         bound = objective
-    gap = max(bound - objective, 0.0) / max(abs(objective), 1e-9)
+    gap = relative_gap(bound, objective)
     return Solution(variant=variant, solver=options.solver, status=status,
                     objective=objective, pollen=pollen, bound=bound, gap=gap,
                     build_s=build_s, solve_s=solve_s, tiebreak_s=tiebreak_s,
@@ -161,6 +162,14 @@ def solve(cfg: Config, scenario: Scenario, variant: str,
                     n_binaries=model.n_binaries, n_constraints=model.n_constraints,
                     plan=extract_plan(cfg, scenario, model))
 
+
+
+def relative_gap(bound: float, objective: float) -> float:
+    """The gap relative to the plan, as CPLEX and Gurobi give it; a plan of 0 under a positive
+    bound has an unbounded gap (inf), not a huge number."""
+    if objective:
+        return max(bound - objective, 0.0) / abs(objective)
+    return math.inf if bound > 0 else 0.0
 
 def _earliest_among_optimal(model: Model, objective: float, solver: pulp.LpSolver,
                             name: str, log_path: str) -> None:

@@ -16,6 +16,7 @@ literal objective) and the world's score of replaying it is `replay`, apart.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ..config import Config
@@ -51,7 +52,8 @@ class VariantResult:
     def to_dict(self) -> dict:
         s = self.solution
         out = {"variant": self.variant, "pollen": self.pollen, "matches": self.matches,
-               "status": s.status, "objective": s.objective, "bound": s.bound, "gap": s.gap,
+               "status": s.status, "objective": s.objective, "bound": s.bound,
+               "gap": None if math.isinf(s.gap) else s.gap,  # JSON has no infinity
                "solve_s": s.solve_s, "build_s": s.build_s}
         if self.literal is not None:
             out |= {"capacity": self.literal.capacity, "tasks": self.literal.tasks,
