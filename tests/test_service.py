@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -31,6 +32,8 @@ from bee_sim.ros import topics
 from bee_sim.ros.recording import read_recording
 from bee_sim.ros.world_node import bees_per_process
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def in_process(preset: str, seed: int, *overrides: str):
     cfg = load_config(preset, list(overrides))
@@ -53,8 +56,10 @@ def test_distributed_learned_policy_acts_as_in_process(tmp_path, policy):
     """10 agent processes with a shipped learned policy: pg in torch (it samples, and a bee
     in its own process draws exactly what the in-process policy draws for it), hdrl in ONNX
     Runtime (no torch). Every bee's actions and the score are the in-process policy's."""
+    weights = tmp_path / f"{policy}_weights{'.onnx' if policy == 'hdrl' else '.pt'}"
+    shutil.copyfile(ROOT / "checkpoints" / f"{policy}{weights.suffix}", weights)
     result, _ = run_world(tmp_path, "--seed", "7", "--horizon", "40", "--policy", policy,
-                          "--no-record", timeout=300)
+                          "--checkpoint", str(weights), "--no-record", timeout=300)
     cfg = load_config("default", ["env.horizon=40"])
     expected = run_episode(cfg, make_policy(policy, cfg, 7), seed=7)
     np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
@@ -194,6 +199,16 @@ def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
         stop(proc)
         for p in children_of(proc.pid):
             os.kill(p, signal.SIGKILL)
+
+
+def test_weights_of_another_policy_are_one_line_before_anything_starts():
+    proc = subprocess.run(world_cmd("--policy", "hdrl", "--checkpoint",
+                                    str(ROOT / "checkpoints" / "pg.onnx")),
+                          env=ros_env(), capture_output=True, text=True, timeout=30, check=False)
+    assert proc.returncode == 2
+    pg = ROOT / "checkpoints" / "pg.onnx"
+    assert proc.stderr.strip().splitlines() == [
+        f"world: error: ONNX policy {pg}: holds a pg policy, not hdrl"]
 
 
 def test_bad_config_is_one_line_before_anything_starts(tmp_path):

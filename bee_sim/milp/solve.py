@@ -230,7 +230,7 @@ def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp
 def _bulk_highs() -> type:
     """PuLP's HiGHS, handing the model over in three array calls rather than PuLP's one call
     per column and per row: at `large_160`'s 2 million columns those calls took five times
-    the solver's own time limit (docs/milp.md, "Size")."""
+    the solver's own time limit (docs/milp.md, "The larger worlds")."""
     import highspy
     import pulp
 

@@ -181,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="world", description="Run one bee_sim episode over ROS 2.")
     add_config_arguments(p, horizon=True, seed=7)
     p.add_argument("--policy", default="greedy", help="the agents' policy (default greedy)")
+    p.add_argument("--checkpoint", default=None, metavar="PATH",
+                   help="the learned policy's weights, for every agent this world starts "
+                        "(default: the policy's own, checkpoints/<policy>.pt or .onnx)")
     p.add_argument("--record", default=None, metavar="DIR",
                    help="the rosbag2 bag (a folder: metadata.yaml and the MCAP file) to record "
                         "to (default runs/<seed>-<time>)")
@@ -265,14 +268,16 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
                      f"--key-file {folder}/retask.key)")
     else:
         forward = forwarded_ros_args(ros_args)
+        weights = () if args.checkpoint is None else ("--checkpoint",
+                                                      str(Path(args.checkpoint).resolve()))
         children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
         for first in range(0, world.N, k):
             group = list(range(first, min(first + k, world.N)))
             if k == 1:
-                children.spawn("agent", "--bee", str(first), credentials=keys.for_bee(first),
-                               ros_args=forward, bees=group)
+                children.spawn("agent", "--bee", str(first), *weights,
+                               credentials=keys.for_bee(first), ros_args=forward, bees=group)
             else:  # several bees in one process, each still its own node
-                children.spawn("agents", "--bees", f"{group[0]}-{group[-1]}",
+                children.spawn("agents", "--bees", f"{group[0]}-{group[-1]}", *weights,
                                credentials=[keys.for_bee(i) for i in group],
                                ros_args=forward, bees=group)
     if args.discovery_server is not None:
@@ -344,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
             if ros_args:
                 _apply_parameters(args)
             cfg = config_from_args(args)
-            make_policy(args.policy, cfg)  # an unknown policy fails here, before any process
+            # an unknown policy, or weights of another world, fail here, before any process
+            make_policy(args.policy, cfg, checkpoint=args.checkpoint)
             record = None if args.no_record else check_bag_path(
                 args.record or f"runs/{args.seed}-{datetime.now():%Y%m%d-%H%M%S}")
         except (ConfigError, ValueError) as exc:  # a BagError is a ValueError
