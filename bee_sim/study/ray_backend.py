@@ -71,7 +71,9 @@ def run_on_ray(exp: Experiment, todo: list[Cell], address: str | None,
     nodes: Counter = Counter()
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        task = ray.remote(num_cpus=1, max_retries=0)(_on_worker)
+        # SPREAD: a sweep wants every node busy; the default packs the driver's node first,
+        # and left a second node idle when its resources were reported late
+        task = ray.remote(num_cpus=1, max_retries=0, scheduling_strategy="SPREAD")(_on_worker)
         refs = {task.remote(exp, c, os.getcwd()): c for c in todo}
         pending = list(refs)
         while pending:
