@@ -12,6 +12,7 @@ episode` and the study's tables need neither. Without PuLP no solver is availabl
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -227,6 +228,7 @@ def _make_solver(name: str, options: SolveOptions, log_path: str | None) -> pulp
 
 
 
+@functools.cache  # one class, made on first use (PuLP and highspy load late)
 def _bulk_highs() -> type:
     """PuLP's HiGHS, handing the model over in three array calls rather than PuLP's one call
     per column and per row: at `large_160`'s 2 million columns those calls took five times
