@@ -4,7 +4,8 @@ Each step:
   1. collect: publish the orphan list if it changed (stamped with the step), then each active
      bee's observation on that bee's topic (naming the list's stamp), and wait until every
      active bee has answered or the step's deadline passes (a bee that misses it does nothing
-     that step, counted late; in real time, `--rate`, the step lasts to its tick);
+     that step, counted late; in real time, `--rate`, the observations go out on the step's
+     tick and the deadline is one period later);
   2. apply: the actions through the core; if bees claimed orphans, the claims are settled
      (bee_sim.ros.settlement) and applied; the step record and failure events go out;
   3. after: bees whose agents went silent are failed as "lost"; markers; progress.
@@ -61,25 +62,41 @@ class Lockstep:
             frame_hook: Callable[[World], None] | None = None) -> None:
         """Play the episode to the horizon, or until every bee has failed."""
         w = self.world
-        tick = time.monotonic()
+        tick = time.monotonic()   # in real time: when the next step's observations go out
         if frame_hook:
             frame_hook(w)
         while w.t < w.horizon and w.alive[0].any():
             step_start = time.perf_counter()
-            if rate:  # one step per tick; after a stall, restart the schedule from now
-                tick = max(tick + 1.0 / rate, time.monotonic())
-            acts, claimers = self.collect_actions(executor, deadline=(
-                tick if rate else time.monotonic() + self.step_timeout), hold=bool(rate))
+            if rate:
+                deadline, tick = self.wait_for_tick(executor, tick, 1.0 / rate)
+            else:
+                deadline = time.monotonic() + self.step_timeout
+            acts, claimers = self.collect_actions(executor, deadline)
             res = self.apply_step(executor, acts, claimers)
             self.step_seconds.append(time.perf_counter() - step_start)
             self.after_step(res, progress)
             if frame_hook:
                 frame_hook(w)
 
-    def collect_actions(self, executor, deadline: float, hold: bool
-                        ) -> tuple[np.ndarray, list[int]]:
+    @staticmethod
+    def wait_for_tick(executor, tick: float, period: float) -> tuple[float, float]:
+        """Real time: hold until the step's tick, then -> (its deadline, the next tick).
+
+        Observations go out on the tick, or at once when the world is behind it; the actions
+        are due one period after they went out, so the world's own work (applying a step,
+        settling claims) never shortens the bees' time. The ticks keep their phase while the
+        world catches up, and restart from now once it is a whole period behind."""
+        now = time.monotonic()
+        if tick > now:
+            spin_until(executor, lambda: False, tick - now)
+        sent = max(tick, time.monotonic())
+        if sent - tick >= period:
+            tick = sent
+        return sent + period, tick + period
+
+    def collect_actions(self, executor, deadline: float) -> tuple[np.ndarray, list[int]]:
         """Send this step's observations; wait for every active bee (re-sending to the
-        silent ones) until the deadline. In real time (`hold`), the step lasts to its tick."""
+        silent ones) until the deadline."""
         w, inbox = self.world, self.inbox
         t = w.t
         inbox.open_step(t)
@@ -112,8 +129,6 @@ class Lockstep:
         # every answer wakes the executor: the tick only paces the resends and the lost checks
         spin_until(executor, all_in, max(0.0, deadline - time.monotonic()), tick=0.05,
                    on_tick=resend)
-        if hold:
-            spin_until(executor, lambda: False, max(0.0, deadline - time.monotonic()))
         acts = np.full((1, w.N), DO_NOTHING, dtype=np.int64)
         claimers = []
         for i in active:
