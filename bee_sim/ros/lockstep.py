@@ -7,7 +7,8 @@ Each step:
      that step, counted late; in real time, `--rate`, the observations go out on the step's
      tick and the deadline is one period later);
   2. apply: the actions through the core; if bees claimed orphans, the claims are settled
-     (bee_sim.ros.settlement) and applied; the step record and failure events go out;
+     (bee_sim.ros.settlement) and applied; the failure events go out, and the step record
+     with the next step's observations (the bees never wait for it);
   3. after: bees whose agents went silent are failed as "lost"; markers; progress.
 
 Every message goes out signed (bee_sim.ros.auth): an observation with its bee's key, the
@@ -56,6 +57,7 @@ class Lockstep:
         self._orphans_msg: Any = None
         self.applied: list[list[int]] = []  # the action of every bee at every step
         self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
+        self.unsent: StepRecord | None = None  # the last step's record, out with the next step
         self.step_seconds: list[float] = []  # observations out to step applied, per step
 
     def run(self, executor, rate: float | None, progress: bool,
@@ -65,18 +67,21 @@ class Lockstep:
         tick = time.monotonic()   # in real time: when the next step's observations go out
         if frame_hook:
             frame_hook(w)
-        while w.t < w.horizon and w.alive[0].any():
-            step_start = time.perf_counter()
-            if rate:
-                deadline, tick = self.wait_for_tick(executor, tick, 1.0 / rate)
-            else:
-                deadline = time.monotonic() + self.step_timeout
-            acts, claimers = self.collect_actions(executor, deadline)
-            res = self.apply_step(executor, acts, claimers)
-            self.step_seconds.append(time.perf_counter() - step_start)
-            self.after_step(res, progress)
-            if frame_hook:
-                frame_hook(w)
+        try:
+            while w.t < w.horizon and w.alive[0].any():
+                step_start = time.perf_counter()
+                if rate:
+                    deadline, tick = self.wait_for_tick(executor, tick, 1.0 / rate)
+                else:
+                    deadline = time.monotonic() + self.step_timeout
+                acts, claimers = self.collect_actions(executor, deadline)
+                res = self.apply_step(executor, acts, claimers)
+                self.step_seconds.append(time.perf_counter() - step_start)
+                self.after_step(res, progress)
+                if frame_hook:
+                    frame_hook(w)
+        finally:   # also when interrupted: the recording keeps every applied step
+            self.send_record()
 
     @staticmethod
     def wait_for_tick(executor, tick: float, period: float) -> tuple[float, float]:
@@ -110,6 +115,7 @@ class Lockstep:
 
         for i in active:
             self.publish(topics.observation(i), observation(i))
+        self.send_record()  # while the bees decide, not before
         resend_every = min(0.25, self.step_timeout / 4)
         last_send = time.monotonic()
 
@@ -153,13 +159,21 @@ class Lockstep:
         res = w.end_step(pending, winners=winners)
         self.adopted += [(t, int(w.owner[0, j]), int(j))
                          for j in np.flatnonzero(w.owner[0] != owner_before)]
-        self.publish(topics.STEPS, self.signer.run(StepRecord(
-            step=t, actions=[int(a) for a in acts[0]], acted=[bool(x) for x in res.acted[0]],
+        self.unsent = StepRecord(
+            step=t, actions=acts[0].tolist(), acted=res.acted[0].tolist(),
             adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
-            rewards=[float(r) for r in res.reward[0]])))
+            rewards=res.reward[0].tolist())
         for i in np.flatnonzero(res.failed[0]):
             self.announce_failure(int(i))
         return res
+
+    def send_record(self) -> None:
+        """The last applied step's StepRecord. It goes out after the next step's observations
+        (or after the last step), so signing and sending it is off the step's critical path;
+        nothing the bees do waits for it."""
+        if self.unsent is not None:
+            record, self.unsent = self.unsent, None
+            self.publish(topics.STEPS, self.signer.run(record))
 
     def after_step(self, res: StepResult, progress: bool) -> None:
         """Fail the bees whose agents went silent; markers; progress."""
