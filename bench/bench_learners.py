@@ -1,9 +1,17 @@
-"""Learners: decision latency of one agent, training throughput (from the run logs), and
-quality at T = 100, 400, 800 on held-out scenarios for ddqn, pg, greedy and random.
-Prints one JSON object (and writes it to --out).
+"""Learners: decision latency of one agent, training throughput (from the run logs),
+quality at T = 100, 400, 800 on held-out scenarios for ddqn, pg, greedy and random, and the
+learned policy beside greedy (issue 9's goal). Prints one JSON object (and writes it to --out).
 
     python bench/bench_learners.py [--runs runs] [--horizons 100 400 800]
                                    [--out out/bench_learners.json] [--no-onnx | --onnx-only]
+                                   [--versus hdrl] [--versus-horizons 100 200 400 800 1000]
+
+"versus": `--versus` (default hdrl) against greedy in both settings (mixed windows, the
+default world, and all-hard), at each of `--versus-horizons`, on the held-out scenarios and on
+20 fresh ones after them (never used to choose anything): mean pollen, the ratio, scenarios
+won and lost, the two-sided Wilcoxon rank-sum p (the study's test), bees lost to empty
+batteries, invalid actions and harvests outside a hard window. `goal_met` is the ratio at or
+above 1 at every horizon in both settings, on the held-out scenarios.
 
 Held-out scenarios are the study's (config/experiment.yaml): seed, seed + 1, ... (10 of
 them, Table 5's `scenarios`), never used in training or validation. The world is the default
@@ -73,6 +81,36 @@ def quality(cfg, name: str, horizon: int, seeds) -> dict:
     return {"pollen_mean": float(pollen.mean()), "pollen_std": float(pollen.std()),
             "hd_mean": float(hd.mean()), "hd_std": float(hd.std()),
             "flowers_mean": float(np.mean([s.flowers for s in sc]))}
+
+
+def versus(cfg, name: str, horizons, seed_sets: dict[str, list[int]]) -> dict:
+    """`name` beside greedy, per setting, seed set and horizon (see the module's docstring)."""
+    from bee_sim.study.stats import ranksum_p
+    out: dict = {}
+    for setting, over in (("mixed", {}), ("all_hard", {"flowers.hard_fraction": 1.0})):
+        for label, seeds in seed_sets.items():
+            cells = {}
+            for T in horizons:
+                c = cfg.replace(**over, **{"env.horizon": T})
+                scores = {}
+                for p in (name, "greedy"):
+                    world = play(World(c, [generate(c, int(s)) for s in seeds]),
+                                 make_policy(p, c, seed=0))
+                    scores[p] = [world.score(i) for i in range(world.B)]
+                a = np.array([s.pollen for s in scores[name]])
+                g = np.array([s.pollen for s in scores["greedy"]])
+                cells[str(T)] = {
+                    f"{name}_pollen": float(a.mean()), "greedy_pollen": float(g.mean()),
+                    "ratio": float(a.mean() / g.mean()), "won": int((a > g).sum()),
+                    "lost": int((a < g).sum()), "ranksum_p": ranksum_p(a, g),
+                    "energy_failures": sum(s.failures_energy for s in scores[name]),
+                    "invalid_actions": sum(s.invalid_actions for s in scores[name]),
+                    "late_hard_harvests": sum(s.late_harvests for s in scores[name])}
+            out.setdefault(setting, {})[label] = cells
+    out["seeds"] = {k: [v[0], v[-1]] for k, v in seed_sets.items()}
+    out["goal_met"] = all(c["ratio"] >= 1.0 for st in ("mixed", "all_hard")
+                          for c in out[st]["held_out"].values())
+    return out
 
 
 def training(runs: Path) -> dict:
@@ -199,12 +237,22 @@ def main() -> None:
     ap.add_argument("--out", default="out/bench_learners.json")
     ap.add_argument("--no-onnx", action="store_true", help="leave out the ONNX section")
     ap.add_argument("--onnx-only", action="store_true", help="only the ONNX section")
+    ap.add_argument("--versus", default="hdrl", help="the learned policy set beside greedy")
+    ap.add_argument("--versus-horizons", type=int, nargs="+",
+                    default=[100, 200, 400, 800, 1000])
+    ap.add_argument("--versus-only", action="store_true", help="only the versus section")
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = load_config()
     study = load_experiment(config_dir() / "experiment.yaml")
     seeds = list(range(study.seed, study.seed + study.scenarios))
     onnx_algos = [p for p in args.policies if p in LEARNED]
+    fresh = list(range(seeds[-1] + 1, seeds[-1] + 21))
+    if args.versus_only:
+        res = {"host": platform.node(), "versus": versus(
+            cfg, args.versus, args.versus_horizons, {"held_out": seeds, "fresh": fresh})}
+        print(json.dumps(res, indent=1))
+        return
     if args.onnx_only:
         res = {"host": platform.node(), "onnx": onnx_bench(cfg, onnx_algos, seeds[0])}
         print(json.dumps(res, indent=1))
@@ -215,7 +263,9 @@ def main() -> None:
            "training": training(Path(args.runs)),
            "quality": {str(T): {p: quality(cfg, p, T, seeds) for p in args.policies}
                        for T in args.horizons},
-           "held_out_seeds": [seeds[0], seeds[-1]]}
+           "held_out_seeds": [seeds[0], seeds[-1]],
+           "versus": versus(cfg, args.versus, args.versus_horizons,
+                            {"held_out": seeds, "fresh": fresh})}
     if not args.no_onnx:
         res["onnx"] = onnx_bench(cfg, onnx_algos, seeds[0])
     text = json.dumps(res, indent=1)
