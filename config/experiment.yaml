@@ -12,12 +12,12 @@ env:
   overrides:               # optional dotted-key overrides of that config
     flowers.hard_fraction: 1.0   # all-hard windows, as the paper's MILP and Figure 3
 
-# any subset of: random, greedy, ddqn, pg (or any policy make_policy knows),
+# any subset of: random, greedy, ddqn, pg, hdrl (or any policy make_policy knows),
 # milp_paper (perfect information, no failures), milp_oracle (knows the failure steps, may
 # adopt orphans), milp_static (the paper plan played with failures, no retasking),
 # milp_paper_literal (sec. 4.9 as written: harvests only, no offload; its objective, docs/milp.md).
 # A learned model whose checkpoint is missing is reported and left out.
-models: [random, greedy, ddqn, pg, milp_paper, milp_oracle, milp_static, milp_paper_literal]
+models: [random, greedy, ddqn, pg, hdrl, milp_paper, milp_oracle, milp_static, milp_paper_literal]
 checkpoints: {}            # optional: {ddqn: path/to/ddqn.pt}; default checkpoints/<model>.pt
 
 horizons: [100, 200, 300, 400, 500, 600, 700, 800, 900, 1000]   # T sweep (Table 5)
@@ -31,5 +31,5 @@ milp:
   gap: 0.0                 # relative gap to stop at (0: prove optimality)
 
 figures: [pollen]          # optional: pollen (Figure 3), efficiency, hd_percent, flowers
-recordings: [out/run.mcap] # optional: recorded runs to compare with the MILP (skipped if absent)
+recordings: [out/run]     # optional: recorded runs (bags) to compare with the MILP (skipped if absent); `scripts/dev.sh demo` writes out/run
 workers: 0                 # worker processes; 0: one per core

@@ -124,6 +124,22 @@ def test_a_policy_cell_reseeds_each_run_and_keeps_scenarios_fixed(tmp_path):
     assert greedy[0]["pollen"] == greedy[2]["pollen"]               # deterministic policy
 
 
+def test_a_recorded_bag_is_set_beside_the_milp(tmp_path):
+    """A recording is a bag, a folder (`scripts/dev.sh demo` writes out/run): the study
+    compares it. It once looked for a file, and skipped every bag as not found."""
+    from recording_helpers import record_episode
+
+    from bee_sim.config import load_config
+    bag = tmp_path / "run"
+    _, score = record_episode(bag, load_config("tiny", {"flowers.hard_fraction": 1.0}))
+    path = write_exp(tmp_path, TINY.replace("[/nonexistent/run.mcap]", f"[{bag}]"))
+    assert bee_sim_main(["evaluate", "--config", str(path), "--quiet", "--set",
+                         "models=[greedy,milp_paper]", "--set", "horizons=[20]"]) == 0
+    text = (run_folder(tmp_path) / "recordings.md").read_text()
+    assert "not found" not in text, text
+    assert f"| {bag} | greedy | 40 | {score.pollen:.1f} |" in text, text
+
+
 def test_the_study_writes_tables_pvalues_figures_and_resumes(tmp_path, capsys):
     path = write_exp(tmp_path)
     out = run_folder(tmp_path)

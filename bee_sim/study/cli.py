@@ -95,7 +95,7 @@ def compare_recordings(exp: Experiment, load_run: LoadRun | None,
                         gap=exp.milp.gap)
     out: list[dict[str, Any]] = []
     for path in exp.recordings:
-        if not Path(path).is_file():
+        if not Path(path).exists():   # a bag (a folder) or an old bare .mcap file
             out.append({"path": path, "error": "not found (skipped)"})
             continue
         try:

@@ -149,7 +149,7 @@ def from_tree(tree: Mapping[str, Any], src: str) -> Experiment:
         raise ConfigError(f"{src}: checkpoints: expected a mapping of model: file")
     recordings = tree.pop("recordings", None) or []
     if not isinstance(recordings, list) or not all(isinstance(r, str) for r in recordings):
-        raise ConfigError(f"{src}: recordings: expected a list of .mcap paths")
+        raise ConfigError(f"{src}: recordings: expected a list of recording paths (bags)")
     f = build(_Fields, tree, src)
     learned = learned_models()
     for name in checkpoints:
