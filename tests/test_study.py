@@ -65,8 +65,8 @@ def test_the_shipped_experiment_is_the_papers_protocol():
     exp = load_experiment(ROOT / "config" / "experiment.yaml")
     assert exp.horizons == tuple(range(100, 1001, 100))
     assert (exp.scenarios, exp.runs) == (10, 3)
-    assert exp.models == ("random", "greedy", "ddqn", "pg", "milp_paper", "milp_oracle",
-                          "milp_static", "milp_paper_literal")
+    assert exp.models == ("random", "greedy", "ddqn", "pg", "hdrl", "milp_paper",
+                          "milp_oracle", "milp_static", "milp_paper_literal")
     assert exp.milp_variants == ("paper", "oracle", "static", "paper_literal")
     cfg = exp.env(300)
     assert cfg.flowers.hard_fraction == 1.0 and cfg.env.horizon == 300
