@@ -64,10 +64,15 @@ def exit_within(seconds: float, code: int, who: str) -> None:
 
 
 def sigterm_as_interrupt() -> None:
-    """Let SIGTERM end a process the way Ctrl-C does (KeyboardInterrupt, then cleanup)."""
+    """Let SIGTERM end a process the way Ctrl-C does (KeyboardInterrupt, then cleanup), and
+    Ctrl-C (SIGINT) end it even when it was started with SIGINT ignored: Python leaves an
+    inherited SIG_IGN alone, and a script's background job (`world &`, `nohup`) inherits one,
+    so such a world would ignore SIGINT and play on. rclpy's own handlers take SIGINT
+    whatever was inherited; the world sets rclpy's aside and takes it the same way."""
     def handler(signum, frame):
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def run_main(body: Callable[[], int]) -> int:
