@@ -233,10 +233,10 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
     Python then leaves ignored unless the world takes it. It did not, and played on."""
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "run"          # a bag directory
-    proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "100",
-                                      "--record", str(run), "--quiet"),
-                            env=env, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    ignoring_sigint = ["sh", "-c", 'trap "" INT; exec "$@"', "sh"]   # exec keeps SIG_IGN
+    proc = subprocess.Popen([*ignoring_sigint, *world_cmd(
+        "--config", "tiny", "--horizon", "5000", "--rate", "100", "--record", str(run),
+        "--quiet")], env=env, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_line(proc, "the episode starts", 75)
         time.sleep(1.0)
