@@ -96,6 +96,14 @@ def flip(data: bytes, offset: int, bit: int = 0x10) -> bytes:
     return data[:offset] + bytes([data[offset] ^ bit]) + data[offset + 1:]
 
 
+def garble(data: bytes, offset: int, n: int = 8) -> bytes:
+    """`n` bytes complemented from `offset`: damage a chunk's compressed records for sure.
+    One flipped bit is not: about one recording in six has a bit in the middle of a zstd
+    stream that decodes to the same records (an unused bit of an entropy table), so its
+    CRC holds and nothing is corrupt."""
+    return data[:offset] + bytes(b ^ 0xFF for b in data[offset:offset + n]) + data[offset + n:]
+
+
 def inspect_state(path: Path, capsys) -> str:
     assert inspect_main.main([str(path)]) == 0
     (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("state:")]
@@ -235,17 +243,17 @@ def chunk_messages(bag: Path, index) -> list[tuple[str, int, bytes]]:
 
 @pytest.mark.parametrize("where", ["data", "length"])
 def test_a_damaged_chunk_in_the_middle_is_corrupt_not_a_cut(recorded, tmp_path, capsys, where):
-    """One flipped bit, in a chunk's compressed records (its CRC fails) or in its length
-    prefix (the walk finds the next whole chunk): only that chunk is lost, reading goes on
-    after it, and the summary at the end is still read."""
+    """Damaged bytes in a chunk's compressed records (its CRC fails), or one flipped bit in
+    its length prefix (the walk finds the next whole chunk): only that chunk is lost, reading
+    goes on after it, and the summary at the end is still read."""
     bag, _, _ = recorded
     data = mcap_file(bag).read_bytes()
     full = read_recording(bag)
     chunks = chunk_indexes(mcap_file(bag))
     hit = chunks[3]
-    offset = mid_chunk(hit) if where == "data" else hit.chunk_start_offset + 1 + 6
     bad = tmp_path / "flipped.mcap"
-    bad.write_bytes(flip(data, offset))
+    bad.write_bytes(garble(data, mid_chunk(hit)) if where == "data"
+                    else flip(data, hit.chunk_start_offset + 1 + 6))
     rec = read_recording(bad)
     assert not rec.truncated and rec.summary() is not None
     (corrupt,) = rec.corrupt_chunks
@@ -270,7 +278,7 @@ def test_a_cut_file_with_a_corrupt_chunk_is_both(recorded, tmp_path, capsys):
     bag, _, _ = recorded
     data = mcap_file(bag).read_bytes()
     chunks = chunk_indexes(mcap_file(bag))
-    damaged = flip(data, mid_chunk(chunks[2]))[:mid_chunk(chunks[-1])]
+    damaged = garble(data, mid_chunk(chunks[2]))[:mid_chunk(chunks[-1])]
     path = tmp_path / "both.mcap"
     path.write_bytes(damaged)
     rec = read_recording(path)
@@ -363,7 +371,7 @@ def test_recover_skips_a_corrupt_chunk_and_a_torn_last_one(recorded, tmp_path, c
     data = mcap_file(bag).read_bytes()
     chunks = chunk_indexes(mcap_file(bag))
     damaged = copy_bag(bag, tmp_path / "damaged",
-                       flip(data, mid_chunk(chunks[2]))[:mid_chunk(chunks[-1])])
+                       garble(data, mid_chunk(chunks[2]))[:mid_chunk(chunks[-1])])
     before = read_recording(damaged)
     lost = before.corrupt_chunks[0].steps
     assert recover_main.main([str(damaged)]) == 0
