@@ -71,11 +71,14 @@ def latency(cfg, name: str, seed: int, n: int = 500) -> dict:
             "cpu_p99_ms": float(np.percentile(cpu, 99))}
 
 
+def scores(c, name: str, seeds) -> list:
+    """The Score of each seed's scenario, played by `name` in one batched world of `c`."""
+    world = play(World(c, [generate(c, int(s)) for s in seeds]), make_policy(name, c, seed=0))
+    return [world.score(i) for i in range(world.B)]
+
+
 def quality(cfg, name: str, horizon: int, seeds) -> dict:
-    c = cfg.replace(**{"env.horizon": horizon})
-    pol = make_policy(name, c, seed=0)
-    world = play(World(c, [generate(c, int(s)) for s in seeds]), pol)
-    sc = [world.score(i) for i in range(world.B)]
+    sc = scores(cfg.replace(**{"env.horizon": horizon}), name, seeds)
     pollen = np.array([s.pollen for s in sc])
     hd = np.array([100 * s.hard_in_window / max(s.hard_total, 1) for s in sc])
     return {"pollen_mean": float(pollen.mean()), "pollen_std": float(pollen.std()),
@@ -92,20 +95,16 @@ def versus(cfg, name: str, horizons, seed_sets: dict[str, list[int]]) -> dict:
             cells = {}
             for T in horizons:
                 c = cfg.replace(**over, **{"env.horizon": T})
-                scores = {}
-                for p in (name, "greedy"):
-                    world = play(World(c, [generate(c, int(s)) for s in seeds]),
-                                 make_policy(p, c, seed=0))
-                    scores[p] = [world.score(i) for i in range(world.B)]
-                a = np.array([s.pollen for s in scores[name]])
-                g = np.array([s.pollen for s in scores["greedy"]])
+                learned, greedy = scores(c, name, seeds), scores(c, "greedy", seeds)
+                a = np.array([s.pollen for s in learned])
+                g = np.array([s.pollen for s in greedy])
                 cells[str(T)] = {
                     f"{name}_pollen": float(a.mean()), "greedy_pollen": float(g.mean()),
                     "ratio": float(a.mean() / g.mean()), "won": int((a > g).sum()),
                     "lost": int((a < g).sum()), "ranksum_p": ranksum_p(a, g),
-                    "energy_failures": sum(s.failures_energy for s in scores[name]),
-                    "invalid_actions": sum(s.invalid_actions for s in scores[name]),
-                    "late_hard_harvests": sum(s.late_harvests for s in scores[name])}
+                    "energy_failures": sum(s.failures_energy for s in learned),
+                    "invalid_actions": sum(s.invalid_actions for s in learned),
+                    "late_hard_harvests": sum(s.late_harvests for s in learned)}
             out.setdefault(setting, {})[label] = cells
     out["seeds"] = {k: [v[0], v[-1]] for k, v in seed_sets.items()}
     out["goal_met"] = all(c["ratio"] >= 1.0 for st in ("mixed", "all_hard")

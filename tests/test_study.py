@@ -16,7 +16,7 @@ from PIL import Image
 from scipy.stats import ranksums
 
 from bee_sim.cli import main as bee_sim_main
-from bee_sim.config import ConfigError, config_dir
+from bee_sim.config import ConfigError, config_dir, load_config
 from bee_sim.study.cells import Cell, cell_key, run_cell
 from bee_sim.study.runner import run_study
 from bee_sim.study.spec import load_experiment
@@ -128,8 +128,6 @@ def test_a_recorded_bag_is_set_beside_the_milp(tmp_path):
     """A recording is a bag, a folder (`scripts/dev.sh demo` writes out/run): the study
     compares it. It once looked for a file, and skipped every bag as not found."""
     from recording_helpers import record_episode
-
-    from bee_sim.config import load_config
     bag = tmp_path / "run"
     _, score = record_episode(bag, load_config("tiny", {"flowers.hard_fraction": 1.0}))
     path = write_exp(tmp_path, TINY.replace("[/nonexistent/run.mcap]", f"[{bag}]"))

@@ -63,7 +63,7 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
 
 
-def sigterm_as_interrupt() -> None:
+def interrupt_on_sigint_and_sigterm() -> None:
     """Let SIGTERM end a process the way Ctrl-C does (KeyboardInterrupt, then cleanup), and
     Ctrl-C (SIGINT) end it even when it was started with SIGINT ignored: Python leaves an
     inherited SIG_IGN alone, and a script's background job (`world &`, `nohup`) inherits one,

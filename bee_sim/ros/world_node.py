@@ -49,10 +49,10 @@ from .node_util import (
     TEARDOWN_S,
     exit_within,
     forwarded_ros_args,
+    interrupt_on_sigint_and_sigterm,
     log,
     make_executor,
     parameter_overrides,
-    sigterm_as_interrupt,
     split_ros_args,
 )
 from .peers import Peers
@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     1 when peers never came; 2 on a bad config, parameter or policy."""
     own, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(own)
-    sigterm_as_interrupt()
+    interrupt_on_sigint_and_sigterm()
     warning = discovery.domain_warning()
     if warning:
         log("world", warning)
