@@ -18,6 +18,7 @@ alias (a few lines of nested aliases expand to a billion nodes: "billion laughs"
 from __future__ import annotations
 
 import dataclasses
+import re
 import reprlib
 import stat
 import typing
@@ -260,6 +261,14 @@ class _Loader(yaml.SafeLoader):
             where = f"{self.source}: {self.key}:" if self.key else f"{self.source}:"
             raise ConfigError(f"{where} line {node.start_mark.line + 1}: not valid YAML "
                               f"({_clip(str(exc))})") from None
+
+
+# YAML 1.1 reads `1e-4` (no dot) as a string; YAML 1.2, and anyone typing `--set
+# hdrl.finetune.lr=1e-4`, means the number
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
 
 
 def load_yaml(text: str, source: str, prefix: str = "") -> Any:

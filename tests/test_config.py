@@ -21,7 +21,7 @@ from bee_sim.config import (
     load_config,
     world_bytes,
 )
-from bee_sim.schema import MAX_EXTENDS, MAX_FILE_BYTES, read_tree
+from bee_sim.schema import MAX_EXTENDS, MAX_FILE_BYTES, parse_override, read_tree
 
 # world presets; experiment*.yaml (bee_sim.study) and learners*.yaml (bee_agents) are files
 # of other owners with schemas of their own
@@ -143,6 +143,13 @@ def test_new_options_default_to_off(default_cfg):
 def test_new_options_are_settable_from_the_command_line():
     cfg = load_config(None, ["flowers.window_steps=[2, 10]", "failures.together=true"])
     assert cfg.flowers.window_steps == (2, 10) and cfg.failures.together is True
+
+
+def test_a_number_in_e_notation_is_a_number_with_or_without_a_dot():
+    """YAML 1.1 reads 1e-4 as a string; a user typing --set ...=1e-4 means the number."""
+    cfg = load_config(None, ["failures.p_fail=5e-1", "reward.harvest=2.5E+1"])
+    assert cfg.failures.p_fail == 0.5 and cfg.reward.harvest == 25.0
+    assert parse_override("x=1e-4") == ("x", 1e-4) and parse_override("x=e5") == ("x", "e5")
 
 
 @pytest.mark.parametrize("override, expected", [
