@@ -55,14 +55,14 @@ class _ActionStage(nn.Module):
     """greedy_actions for one choice of worker score blocks: (*obs, *Encoded, goals) ->
     actions."""
 
-    def __init__(self, worker: nn.Module, blocks: tuple[bool, bool]):
+    def __init__(self, worker: nn.Module, blocks: tuple[bool, bool], split: bool):
         super().__init__()
-        self.worker, self.blocks = worker, blocks
+        self.worker, self.blocks, self.split = worker, blocks, split
 
     def forward(self, *x: torch.Tensor) -> torch.Tensor:
         n = len(fields(ObsTensors))
         o, e = ObsTensors(*x[:n]), Encoded(*x[n:-1])
-        return greedy_actions(self.worker, e, o, x[-1], self.blocks)
+        return greedy_actions(self.worker, e, o, x[-1], self.blocks, self.split)
 
 
 class _PAdopt(nn.Module):
@@ -132,7 +132,9 @@ class TracedGreedy:
         out = self.cache("goals", sig, lambda: _GoalStage(self.agent), obs)
         blocks = blocks or worker_blocks(out[-1])
         actions = self.cache(("actions", blocks), sig,
-                             lambda: _ActionStage(self.agent.worker, blocks), obs + out)
+                             lambda: _ActionStage(self.agent.worker, blocks,
+                                                                  self.agent.split_groom),
+                             obs + out)
         return out[-1], actions
 
 

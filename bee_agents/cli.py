@@ -18,7 +18,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     # when a training runs, not for every `bee-sim` command
     from .train import run_training
 
-    cfg = load_learner_config(args.config, overrides(args), args.learners)
+    sets = overrides(args) + ([f"training.device={args.device}"] if args.device else [])
+    cfg = load_learner_config(args.config, sets, args.learners)
     path = run_training(args.algo, cfg, out=args.out, resume=not args.no_resume,
                         quiet=args.quiet, save=args.save)
     print(f"bee-sim train: {args.algo} done; wrote {path}"
@@ -27,7 +28,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("train", help="train a learned policy (ddqn, pg) or the "
+    p = subparsers.add_parser("train", help="train a learned policy (ddqn, pg, hdrl) or the "
                                             "retasking net on the batched env")
     p.add_argument("--algo", required=True, choices=(*ALGOS, "retask"))
     add_config_arguments(p, horizon=False, seed=None, example="training.episodes=20")
@@ -39,6 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                "an existing run there is resumed")
     p.add_argument("--save", default=None, metavar="PATH",
                    help="also write the final checkpoint here (e.g. checkpoints/pg.pt)")
+    p.add_argument("--device", default=None, choices=("cpu", "cuda"),
+                   help="where hdrl's updates run (training.device; default cpu); its "
+                        "rollouts and the other learners stay on the CPU")
     p.add_argument("--no-resume", action="store_true", help="start over in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)

@@ -39,9 +39,9 @@ from bee_sim.schema import (
     to_tree,
 )
 
-__all__ = ["ALGOS", "SEED_STRIDE", "AgentConfig", "ConfigError", "DDQNConfig", "HDRLConfig",
-           "LearnerConfig", "PGConfig", "RetaskNetConfig", "TrainingConfig", "default_checkpoint",
-           "from_record", "learners_file", "load_learner_config"]
+__all__ = ["ALGOS", "SEED_STRIDE", "AgentConfig", "ConfigError", "DDQNConfig", "FinetuneConfig",
+           "HDRLConfig", "LearnerConfig", "PGConfig", "RetaskNetConfig", "TrainingConfig",
+           "default_checkpoint", "from_record", "learners_file", "load_learner_config"]
 
 # ---------------------------------------------------------------------------- schema
 
@@ -63,6 +63,7 @@ class AgentConfig:
     time_scale: float = spec(1.0, None, lo_open=True)
     harvest_range: float = spec(0.0, None)
     resource_goal_mask: bool = spec()
+    groom_sets: str = spec(choices=("shared", "split"))   # eq. 14 as written, or one action each
     distance_shaping: bool = spec()
 
     def check(self, source: str) -> None:
@@ -106,9 +107,25 @@ class PGConfig(AgentConfig):
 
 
 @schema
+class FinetuneConfig:
+    """hdrl's RL stage after imitation: PPO on the pollen each bee stores (bee_agents.finetune)."""
+    updates: int = spec(0, 10**6)        # PPO iterations, one batched rollout each; 0: none
+    horizons: tuple[int, ...] = spec(1, 1000000)   # T of an iteration's rollout, in turn
+    lr: float = spec(0.0, 1.0, lo_open=True)        # the policy's (encoder, coordinator, worker)
+    value_lr: float = spec(0.0, 1.0, lo_open=True)  # the critic's
+    value_warmup: int = spec(0, 10**6)   # first iterations that fit only the critic
+    epochs: int = spec(1, 1000)
+    batch: int = spec(1, 10**6)
+    clip: float = spec(0.0, 1.0, lo_open=True)      # PPO's ratio clip epsilon
+    gae_lambda: float = spec(0.0, 1.0)
+    entropy_coef: float = spec(0.0, None)
+
+
+@schema
 class HDRLConfig(AgentConfig):
     """The default learned policy: PG's network, trained by imitation of a teacher (behaviour
-    cloning, then DAgger rounds on the learner's own states), acting by the modes."""
+    cloning, then DAgger rounds on the learner's own states), acting by the modes; optionally
+    fine-tuned by PPO on the pollen (`finetune`)."""
     SECTION: ClassVar[str] = "hdrl"
 
     lr: float = spec(0.0, 1.0, lo_open=True)
@@ -120,6 +137,7 @@ class HDRLConfig(AgentConfig):
     rollouts: int = spec(1, 10**6)       # batched rollouts (training.envs scenarios) a round
     beta: float = spec(0.0, 1.0)         # after round 0: share of bee-steps the teacher acts
     horizons: tuple[int, ...] = spec(1, 1000000)   # T of a round's rollouts, in turn
+    finetune: FinetuneConfig
 
 
 # training episode e of `training.seed` s plays the scenario of seed s * SEED_STRIDE + e
@@ -138,6 +156,7 @@ class TrainingConfig:
     threads: int = spec(1, 1024)
     save_dtype: str = spec(choices=("float32", "float16"))
     keep: str = spec(choices=("best", "last"))
+    device: str = spec(choices=("cpu", "cuda"))   # where hdrl's updates run (its rollouts: CPU)
 
     def episode_seeds(self, first: int, n: int) -> list[int]:
         """The scenario seeds of training episodes first .. first + n - 1."""

@@ -33,6 +33,7 @@ class DDQNAgent(nn.Module):
         super().__init__()
         d = c.embed_dim
         self.resource_mask = c.resource_goal_mask
+        self.split_groom = c.groom_sets == "split"
         self.encoder = TaskAwareEncoder(d, c.heads, grid, c)
         self.ctx = mlp(3, d, d)
         self.fusion = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU())
@@ -48,12 +49,13 @@ class DDQNAgent(nn.Module):
     def greedy_goals(self, o: ObsTensors) -> tuple[Encoded, torch.Tensor]:
         """The coordinator's masked argmax -> (encoded, goals (A,))."""
         e = self.encoder(o)
-        return e, masked(self.goal_q(e, o), goal_mask(o, self.resource_mask)).argmax(-1)
+        return e, masked(self.goal_q(e, o), goal_mask(o, self.resource_mask,
+                                                             self.split_groom)).argmax(-1)
 
     def greedy(self, o: ObsTensors) -> tuple[torch.Tensor, torch.Tensor]:
         """Masked argmax at both levels -> (goals (A,), actions (A,))."""
         e, goals = self.greedy_goals(o)
-        return goals, greedy_actions(self.worker, e, o, goals)
+        return goals, greedy_actions(self.worker, e, o, goals, split=self.split_groom)
 
 
 # ---------------------------------------------------------------------------- 2. acting
@@ -66,11 +68,11 @@ def random_valid(rng: np.random.Generator, mask: torch.Tensor) -> torch.Tensor:
 @torch.no_grad()
 def act_epsilon(agent: DDQNAgent, o: ObsTensors, eps: float, rng: np.random.Generator):
     e = agent.encoder(o)
-    gm = goal_mask(o, agent.resource_mask)
+    gm = goal_mask(o, agent.resource_mask, agent.split_groom)
     goals = masked(agent.goal_q(e, o), gm).argmax(-1)
     explore = torch.from_numpy(rng.random(goals.shape[0]) < eps)
     goals = torch.where(explore, random_valid(rng, gm), goals)
-    wm = worker_mask(o, goals)
+    wm = worker_mask(o, goals, agent.split_groom)
     actions = masked(agent.worker(e, o, goals), wm).argmax(-1)
     explore = torch.from_numpy(rng.random(goals.shape[0]) < eps)
     actions = torch.where(explore, random_valid(rng, wm), actions)
@@ -153,11 +155,12 @@ def td_targets(online: DDQNAgent, target: DDQNAgent, o2: ObsTensors, reward, don
     masked argmax; the worker target is evaluated under that g'."""
     with torch.no_grad():
         e_on, e_tg = online.encoder(o2), target.encoder(o2)
-        gm = goal_mask(o2, online.resource_mask)
+        gm = goal_mask(o2, online.resource_mask, online.split_groom)
         y_goal, g2 = double_q_target(online.goal_q(e_on, o2), target.goal_q(e_tg, o2), gm,
                                      reward, done, gamma)
         y_work, _ = double_q_target(online.worker(e_on, o2, g2), target.worker(e_tg, o2, g2),
-                                    worker_mask(o2, g2), reward, done, gamma)
+                                    worker_mask(o2, g2, online.split_groom), reward, done,
+                                    gamma)
     return y_goal, y_work
 
 

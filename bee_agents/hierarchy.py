@@ -23,19 +23,24 @@ N_GOALS = len(GOALS)
 NEG = float("-inf")
 
 
-def valid_sets(n_actions: int) -> torch.Tensor:
-    """(4, 3 + K) bool: A_valid(g) of eq. 14 for each goal."""
+def valid_sets(n_actions: int, split: bool = False) -> torch.Tensor:
+    """(4, 3 + K) bool: A_valid(g) of eq. 14 for each goal. Read literally, both groom goals
+    share {offload, recharge}; with `split` (`groom_sets: split`), GROOM_OFFLOAD is
+    {offload} and GROOM_RECHARGE {recharge}, so a goal means the one action it names."""
     v = torch.zeros(N_GOALS, n_actions, dtype=torch.bool)
     v[HARVEST_ASSIGNED, HARVEST:] = True
-    v[GOAL_OFFLOAD, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
-    v[GOAL_RECHARGE, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
+    if split:
+        v[GOAL_OFFLOAD, GROOM_OFFLOAD] = v[GOAL_RECHARGE, GROOM_RECHARGE] = True
+    else:
+        v[GOAL_OFFLOAD, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
+        v[GOAL_RECHARGE, [GROOM_OFFLOAD, GROOM_RECHARGE]] = True
     v[GOAL_NOTHING, DO_NOTHING] = True
     return v
 
 
 @constant
-def _valid_sets(n_actions: int, device: torch.device) -> torch.Tensor:
-    return valid_sets(n_actions).to(device)
+def _valid_sets(n_actions: int, split: bool, device: torch.device) -> torch.Tensor:
+    return valid_sets(n_actions, split).to(device)
 
 
 # per goal: whether A_valid(g) holds a harvest action / one of the three fixed actions
@@ -50,12 +55,13 @@ def worker_blocks(goal: torch.Tensor) -> tuple[bool, bool]:
     return any(USES_HARVEST[g] for g in present), any(USES_FIXED[g] for g in present)
 
 
-def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
-    """(A, 4) bool: goals with a non-empty valid set under the action mask; with
-    `resource_aware`, also no GROOM_OFFLOAD with an empty load and no GROOM_RECHARGE at full
-    energy (sec. 4.7's m_t). DO_NOTHING is always allowed, so a row is never empty."""
+def goal_mask(o: ObsTensors, resource_aware: bool, split: bool = False) -> torch.Tensor:
+    """(A, 4) bool: goals with a non-empty valid set (valid_sets(split)) under the action
+    mask; with `resource_aware`, also no GROOM_OFFLOAD with an empty load and no
+    GROOM_RECHARGE at full energy (sec. 4.7's m_t). DO_NOTHING is always allowed, so a row
+    is never empty."""
     am = o.action_mask
-    m = (am[:, None, :] & _valid_sets(am.shape[1], am.device)).any(-1)
+    m = (am[:, None, :] & _valid_sets(am.shape[1], split, am.device)).any(-1)
     if resource_aware:
         alive = o.bee[:, Bee.TERMINATED] < 0.5
         m[:, GOAL_OFFLOAD] &= (o.bee[:, Bee.LOAD] > 0) & alive
@@ -64,9 +70,9 @@ def goal_mask(o: ObsTensors, resource_aware: bool) -> torch.Tensor:
     return m
 
 
-def worker_mask(o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
+def worker_mask(o: ObsTensors, goal: torch.Tensor, split: bool = False) -> torch.Tensor:
     """(A, 3 + K) bool: action_mask intersected with A_valid(goal)."""
-    v = _valid_sets(o.action_mask.shape[1], goal.device)[goal]
+    v = _valid_sets(o.action_mask.shape[1], split, goal.device)[goal]
     return o.action_mask & v
 
 
@@ -75,11 +81,12 @@ def masked(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 def greedy_actions(worker: Worker, e: Encoded, o: ObsTensors, goal: torch.Tensor,
-                   blocks: tuple[bool, bool] | None = None) -> torch.Tensor:
-    """(A,) the worker's argmax inside worker_mask(o, goal), computing only the score blocks
-    it can pick (`blocks`, worker_blocks(goal) unless given)."""
+                   blocks: tuple[bool, bool] | None = None, split: bool = False
+                   ) -> torch.Tensor:
+    """(A,) the worker's argmax inside worker_mask(o, goal, split), computing only the score
+    blocks it can pick (`blocks`, worker_blocks(goal) unless given)."""
     q = worker(e, o, goal, worker_blocks(goal) if blocks is None else blocks)
-    return masked(q, worker_mask(o, goal)).argmax(-1)
+    return masked(q, worker_mask(o, goal, split)).argmax(-1)
 
 
 def context(o: ObsTensors) -> torch.Tensor:

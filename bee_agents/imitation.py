@@ -12,7 +12,9 @@
        teacher's goal and of the worker's on the teacher's action under that goal, over
        all the data gathered so far, `epochs` passes after each round;
     4. the loop: a round, its epochs, an evaluation against greedy and a checkpoint, and
-       the resume state; rerunning the command resumes at the next round.
+       the resume state; rerunning the command resumes at the next round. After the last
+       round, `hdrl.finetune.updates` PPO iterations on the pollen (finetune.py), each
+       checkpointed and resumable alike.
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
 
-from .config import LearnerConfig
+from .config import ConfigError, LearnerConfig
 from .encoders import ObsTensors, obs_tensors
+from .finetune import finetune
 from .hierarchy import (
     GOAL_NOTHING,
     GOAL_OFFLOAD,
@@ -163,19 +166,21 @@ def learnable(agent: PGAgent, data: dict) -> torch.Tensor:
     o = ObsTensors(*(data[k] for k in FIELDS))
     g, a = data["goal"], data["action"]
     rows = torch.arange(len(g))
-    return (goal_mask(o, agent.resource_mask)[rows, g]
-            & worker_mask(o, g)[rows, a])
+    return (goal_mask(o, agent.resource_mask, agent.split_groom)[rows, g]
+            & worker_mask(o, g, agent.split_groom)[rows, a])
 
 
 def fit(agent: PGAgent, opt: torch.optim.Optimizer, data: dict, epochs: int, batch: int,
-        clip: float, gen: torch.Generator) -> dict:
+        clip: float, gen: torch.Generator, device: torch.device | str = "cpu") -> dict:
+    """`epochs` passes over `data` in minibatches of `batch`, each moved to `device` (where
+    the agent is)."""
     n = len(data["goal"])
     logs = []
     for _ in range(epochs):
         order = torch.randperm(n, generator=gen)
         for i in range(0, n, batch):
             idx = order[i:i + batch]
-            loss, log = imitation_loss(agent, {k: v[idx] for k, v in data.items()})
+            loss, log = imitation_loss(agent, {k: v[idx].to(device) for k, v in data.items()})
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(agent.parameters(), clip)
@@ -186,10 +191,21 @@ def fit(agent: PGAgent, opt: torch.optim.Optimizer, data: dict, epochs: int, bat
 
 # ---------------------------------------------------------------------------- 4. training
 
+def device_of(cfg: LearnerConfig) -> torch.device:
+    """`training.device`, refused in one line when this torch cannot use it."""
+    if cfg.training.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"training.device: cuda, but this torch "
+                          f"({torch.__version__}) sees no CUDA device; use cpu")
+    return torch.device(cfg.training.device)
+
+
 def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) -> PGAgent:
     """`hdrl.rounds` rounds of `hdrl.rollouts` batched rollouts each (their horizons cycle
-    through `hdrl.horizons`: a curriculum over T), imitating the teacher."""
+    through `hdrl.horizons`: a curriculum over T), imitating the teacher; then
+    `hdrl.finetune.updates` PPO iterations (finetune.py). Rollouts run on the CPU, the
+    updates on `training.device`."""
     h, t = cfg.hdrl, cfg.training
+    device = device_of(cfg)
     torch.manual_seed(t.seed)
     agent = PGAgent(h, cfg.world.env.grid)
     opt = torch.optim.Adam(agent.parameters(), lr=h.lr)
@@ -200,12 +216,14 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
     state = run.load_resume() if resume else None
     if state is not None:
         agent.load_state_dict(state["agent"])
+        agent.to(device)   # the optimiser's state goes where its parameters are
         opt.load_state_dict(state["opt"])
+        agent.to("cpu")
         gen.set_state(state["gen"])
         rng.bit_generator.state = state["rng"]
         start, elapsed, data = state["round"], state["elapsed"], state["data"]
-    bar = Progress(h.rounds, "hdrl", enabled=not run.quiet)
-    bar.update(start)
+    bar = Progress(h.rounds + h.finetune.updates, "hdrl", enabled=not run.quiet)
+    bar.update(start + (state or {}).get("finetune", {}).get("iteration", 0))
     for rnd in range(start, h.rounds):
         t0 = time.monotonic()
         agent.eval()
@@ -219,7 +237,9 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
         new_data = {key: v[keep] for key, v in new_data.items()}
         data = new_data if data is None else {k: torch.cat([data[k], new_data[k]]) for k in data}
         agent.train()
-        logs = fit(agent, opt, data, h.epochs, h.batch, h.grad_clip, gen)
+        agent.to(device)
+        logs = fit(agent, opt, data, h.epochs, h.batch, h.grad_clip, gen, device)
+        agent.to("cpu")
         elapsed += time.monotonic() - t0
         row = {"round": rnd, "episodes": (rnd + 1) * h.rollouts * t.envs,
                "pollen": float(np.mean([s["pollen"] for s in stats])),
@@ -232,5 +252,15 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
                          "gen": gen.get_state(), "rng": rng.bit_generator.state,
                          "round": rnd + 1, "elapsed": elapsed, "data": data})
         bar.update(rnd + 1, f"eval {row['eval_pollen']:.0f} / greedy {row['greedy_pollen']:.0f}")
+
+    def save(extra: dict) -> None:   # the rounds are done: their data is not needed again
+        run.save_resume({"agent": agent.state_dict(), "opt": opt.state_dict(),
+                         "gen": gen.get_state(), "rng": rng.bit_generator.state,
+                         "round": h.rounds, "elapsed": elapsed, "data": None, **extra})
+
+    for row in finetune(agent, retask, cfg, run, h.rounds * h.rollouts,
+                        (state or {}).get("finetune"), save, device):
+        bar.update(row["round"] + 1,
+                   f"eval {row['eval_pollen']:.0f} / greedy {row['greedy_pollen']:.0f}")
     bar.close()
     return agent

@@ -147,9 +147,9 @@ class _Valid(nn.Module):
     """A_valid(g) of eq. 14 in two parts that fit any K: the fixed actions (4, 3) and whether
     the harvest actions are valid (4, 1)."""
 
-    def __init__(self):
+    def __init__(self, split: bool):
         super().__init__()
-        v = valid_sets(N_FIXED + 1)
+        v = valid_sets(N_FIXED + 1, split)
         self.register_buffer("fixed", v[:, :N_FIXED].clone(), persistent=False)
         self.register_buffer("harvest", v[:, N_FIXED:].clone(), persistent=False)
 
@@ -179,7 +179,8 @@ class Acting(nn.Module):
 
     def __init__(self, algo: str, agent: nn.Module, retask: nn.Module):
         super().__init__()
-        self.algo, self.agent, self.retask, self.valid = algo, agent, retask, _Valid()
+        self.algo, self.agent, self.retask = algo, agent, retask
+        self.valid = _Valid(agent.split_groom)
 
     def goal_scores(self, e: Encoded, o: ObsTensors) -> torch.Tensor:
         """The coordinator's scores before its mask: DDQN's Q(s, g), PG's logits."""

@@ -38,6 +38,7 @@ class PGAgent(nn.Module):
         super().__init__()
         d = c.embed_dim
         self.resource_mask = c.resource_goal_mask
+        self.split_groom = c.groom_sets == "split"
         self.encoder = TaskAwareEncoder(d, c.heads, grid, c)
         self.goal_head = mlp(d, d, N_GOALS)
         self.value_head = mlp(d, d, 1)
@@ -46,11 +47,11 @@ class PGAgent(nn.Module):
     def heads(self, o: ObsTensors, value: bool = True):
         """-> (encoded, masked goal logits, V(s) or None without `value`)."""
         e = self.encoder(o)
-        g_logits = masked(self.goal_head(e.z), goal_mask(o, self.resource_mask))
+        g_logits = masked(self.goal_head(e.z), goal_mask(o, self.resource_mask, self.split_groom))
         return e, g_logits, self.value_head(e.z)[:, 0] if value else None
 
     def worker_logits(self, e, o: ObsTensors, goals: torch.Tensor) -> torch.Tensor:
-        return masked(self.worker(e, o, goals), worker_mask(o, goals))
+        return masked(self.worker(e, o, goals), worker_mask(o, goals, self.split_groom))
 
     def greedy_goals(self, o: ObsTensors) -> tuple[Encoded, torch.Tensor]:
         """The coordinator's mode -> (encoded, goals (A,))."""
@@ -60,7 +61,7 @@ class PGAgent(nn.Module):
     def greedy(self, o: ObsTensors) -> tuple[torch.Tensor, torch.Tensor]:
         """The modes of both distributions (evaluation is deterministic)."""
         e, goals = self.greedy_goals(o)
-        return goals, greedy_actions(self.worker, e, o, goals)
+        return goals, greedy_actions(self.worker, e, o, goals, split=self.split_groom)
 
 
 def sample_masked(logits: torch.Tensor, gen: torch.Generator) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""`bee-sim train --algo ddqn|pg|retask`: one entry point for the three trainers.
+"""`bee-sim train --algo ddqn|pg|hdrl|retask`: one entry point for the four trainers.
 
 A run directory (default runs/<algo>) holds log.csv / log.json (the learning curve), curve.png,
 resume.pt (everything needed to continue: weights, optimiser, replay buffer, RNG states,
@@ -24,7 +24,8 @@ from bee_retask.net import build as build_retask
 from bee_retask.train import train_retask
 
 from .algos import REGISTRY
-from .config import ALGOS, LearnerConfig
+from .config import ALGOS, ConfigError, LearnerConfig
+from .imitation import device_of
 from .loop import Run
 
 
@@ -52,6 +53,11 @@ def run_training(algo: str, cfg: LearnerConfig, out: str | Path | None = None,
     checkpoint (for retask, the net's file)."""
     if algo != "retask" and algo not in REGISTRY:
         raise ValueError(f"--algo {algo}: expected {', '.join(ALGOS)} or retask")
+    if cfg.training.device != "cpu":   # refused before the retasking net's labels, not after
+        if algo != "hdrl":
+            raise ConfigError(f"training.device: {cfg.training.device} runs "
+                              f"hdrl's updates only; {algo} trains on the CPU")
+        device_of(cfg)
     torch.set_num_threads(cfg.training.threads)
     run_dir = Path(out or f"runs/{algo}")
     command = "bee-sim " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))

@@ -20,6 +20,7 @@ ddqn:                      # Table 4; the rest are our choices (docs/learners.md
   update_every: 4          # batched env steps (~100 bee transitions each) between gradient updates
   reward_scale: 0.1        # env reward x this before learning (the env's reward is unchanged)
   resource_goal_mask: true # no GROOM_OFFLOAD on an empty load, no GROOM_RECHARGE at full energy
+  groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   distance_shaping: true   # Delta Q_j of sec. 4.6
   pos_freqs: 8             # omega_k = 2^k, k < pos_freqs (eq. 13; d/8 = 8 at d = 64)
   query_dim: 32            # the learnable attention-pool query q (sec. 4.3)
@@ -38,6 +39,7 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   reward_scale: 0.01       # env reward x this before computing returns
   normalize_advantage: false # true standardises A_t per update (it stalled PG at 0.005)
   resource_goal_mask: true # the resource-aware goal mask m_t of sec. 4.7
+  groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   distance_shaping: false  # the Delta Q_j term is DDQN's (sec. 4.6)
   retask_coef: 1.0         # weight of the joint retask term of eq. 18 (0 keeps the net frozen)
   act: sample              # a trained PG acts by sampling its two distributions (the policy REINFORCE optimised) or by their modes
@@ -56,17 +58,29 @@ hdrl:                      # the default learned policy: PG's network taught by 
   epochs: 4                # passes over all the data gathered so far, after each round
   batch: 512
   lr: 1.0e-3
-  gamma: 0.99              # (unused by imitation; AgentConfig's)
-  reward_scale: 0.01       # (unused by imitation; AgentConfig's)
+  gamma: 0.99              # the fine-tuning's discount (imitation has none)
+  reward_scale: 0.01       # stored pollen x this is a bee's fine-tuning reward
   grad_clip: 1.0
   embed_dim: 64
   heads: 4
   resource_goal_mask: true
+  groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   distance_shaping: false
   pos_freqs: 8
   query_dim: 32
   time_scale: 1000
   harvest_range: 1
+  finetune:                # after imitation: PPO on the pollen each bee stores (docs/learners.md)
+    updates: 0             # PPO iterations, one batched rollout each (0: imitation only, as hdrl.pt)
+    horizons: [100, 200, 400] # T of an iteration's rollout, in turn
+    lr: 3.0e-5             # the policy's: small, so it moves from the imitation it starts from
+    value_lr: 1.0e-3       # the critic's (a value head imitation never trained)
+    value_warmup: 2        # the first iterations fit only the critic
+    epochs: 4              # passes over an iteration's bee-steps
+    batch: 512
+    clip: 0.2              # PPO's epsilon
+    gae_lambda: 0.95
+    entropy_coef: 0.0
 
 training:                  # Table 5, and how we run it (docs/learners.md)
   episodes: 300            # single-scenario episodes (envs of them per batched rollout)
@@ -79,6 +93,7 @@ training:                  # Table 5, and how we run it (docs/learners.md)
   threads: 1               # torch intra-op threads
   save_dtype: float16      # dtype of the policy weights in a checkpoint (float16 keeps files small)
   keep: best               # <algo>.pt is the evaluation with the best validation pollen (best) or the latest (last); last.pt is always the latest
+  device: cpu              # where hdrl's updates run: cpu or cuda (its rollouts stay on the CPU)
 
 retask_net:                # the neural retasking network of sec. 4.8
   embed_dim: 32

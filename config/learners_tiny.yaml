@@ -7,3 +7,5 @@ training:
 
 hdrl:
   horizons: [40]
+  finetune:
+    horizons: [40]

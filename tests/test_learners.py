@@ -25,12 +25,21 @@ from bee_agents.config import (
     load_learner_config,
 )
 from bee_agents.encoders import obs_tensors
-from bee_agents.hierarchy import GOAL_NOTHING, HARVEST_ASSIGNED, goal_mask, valid_sets, worker_mask
+from bee_agents.hierarchy import (
+    GOAL_NOTHING,
+    GOAL_OFFLOAD,
+    GOAL_RECHARGE,
+    HARVEST_ASSIGNED,
+    goal_mask,
+    valid_sets,
+    worker_mask,
+)
 from bee_agents.loop import evaluate
 from bee_agents.policy import load_checkpoint
 from bee_agents.train import run_training
 from bee_retask.net import build as build_retask
 from bee_sim.config import load_config, world_tree
+from bee_sim.core import GROOM_OFFLOAD, GROOM_RECHARGE
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
@@ -143,6 +152,52 @@ def test_harvest_goal_is_masked_when_nothing_is_in_reach(cfg):
     assert not gm[:, HARVEST_ASSIGNED].any() and gm[:, GOAL_NOTHING].all()
     v = valid_sets(o.action_mask.shape[1])
     assert v[HARVEST_ASSIGNED, :3].sum() == 0 and v[GOAL_NOTHING].sum() == 1
+
+
+def test_split_groom_sets_give_each_groom_goal_the_one_action_it_names(cfg):
+    """`groom_sets: split`: GROOM_OFFLOAD -> {offload}, GROOM_RECHARGE -> {recharge}; eq. 14
+    as written (shared) lets either goal do either. A bee that may recharge but not offload
+    has no GROOM_OFFLOAD goal under split."""
+    shared, split = valid_sets(5), valid_sets(5, split=True)
+    assert shared[GOAL_OFFLOAD, :3].tolist() == shared[GOAL_RECHARGE, :3].tolist() == [
+        False, True, True]
+    assert split[GOAL_OFFLOAD, :3].tolist() == [False, True, False]
+    assert split[GOAL_RECHARGE, :3].tolist() == [False, False, True]
+    assert torch.equal(shared[[HARVEST_ASSIGNED, GOAL_NOTHING]],
+                       split[[HARVEST_ASSIGNED, GOAL_NOTHING]])
+    o = obs_tensors(VectorBeeEnv(cfg.world).reset([0]))
+    o.action_mask[:, GROOM_OFFLOAD] = False
+    o.action_mask[:, GROOM_RECHARGE] = True
+    assert goal_mask(o, False)[:, GOAL_OFFLOAD].all()
+    gm = goal_mask(o, False, split=True)
+    assert not gm[:, GOAL_OFFLOAD].any() and gm[:, GOAL_RECHARGE].all()
+
+
+@pytest.mark.parametrize("algo", ["ddqn", "pg"])
+def test_under_split_groom_sets_each_groom_goal_takes_its_action(cfg, algo):
+    """Wild weights, sampled (PG) or epsilon-greedy (DDQN) goals: whenever a bee's goal is
+    GROOM_RECHARGE it recharges, and whenever it is GROOM_OFFLOAD it offloads."""
+    c = cfg.replace(**{f"{algo}.groom_sets": "split"})
+    agent = _wild(build_agent(algo, c), 2)
+    env = VectorBeeEnv(c.world)
+    obs = env.reset([3, 4, 5])
+    rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
+    seen, done = set(), False
+    while not done:
+        o = obs_tensors(obs)
+        with torch.no_grad():
+            if algo == "ddqn":
+                goals, actions = ddqn.act_epsilon(agent, o, 0.5, rng)
+            else:
+                e, gl, _ = agent.heads(o)
+                goals = pg.sample_masked(gl, gen)
+                actions = pg.sample_masked(agent.worker_logits(e, o, goals), gen)
+        for g, a in ((GOAL_OFFLOAD, GROOM_OFFLOAD), (GOAL_RECHARGE, GROOM_RECHARGE)):
+            assert (actions[goals == g] == a).all()
+            seen |= {g} if (goals == g).any() else set()
+        obs, _, _, done, info = env.step(actions.numpy().reshape(3, -1))
+        assert not info["invalid"].any()
+    assert seen == {GOAL_OFFLOAD, GOAL_RECHARGE}
 
 
 def test_double_dqn_target_uses_online_argmax_and_target_value():

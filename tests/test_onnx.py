@@ -32,7 +32,7 @@ from bee_agents.onnx_policy import (
     read_record,
 )
 from bee_sim.config import load_config
-from bee_sim.core import World, generate
+from bee_sim.core import GROOM_OFFLOAD, World, generate
 
 SEEDS = (101, 102, 103)   # three held-out-style scenarios, played together (B = 3)
 EVERY = 8                 # one-bee slices are checked on every EVERY-th step
@@ -223,3 +223,38 @@ def test_entry_points_once_installed(cfg, tmp_path):
         pytest.skip("reinstall (colcon build or pip install -e .) to register ddqn-onnx, pg-onnx")
     with pytest.raises(OnnxPolicyError, match="not found"):
         make_policy("pg-onnx", cfg, checkpoint=str(tmp_path / "none.onnx"))
+
+
+@pytest.mark.torch
+def test_a_split_groom_policy_exports_with_its_own_valid_sets(tmp_path, one_thread):
+    """`groom_sets: split` changes the masks inside the graph: a fresh hdrl network with it,
+    made to groom often, exported, chooses torch's actions at every step (with eq. 14's
+    shared sets in the graph its worker could offload where torch's must recharge)."""
+    import torch
+
+    from bee_agents.acting import LearnedPolicy
+    from bee_agents.algos import build_agent
+    from bee_agents.checkpoint import save_checkpoint
+    from bee_agents.config import load_learner_config
+    from bee_agents.onnx_export import export
+    from bee_retask.net import build as build_retask
+
+    lc = load_learner_config("tiny", ["hdrl.groom_sets=split", "hdrl.embed_dim=16",
+                                      "training.save_dtype=float32",
+                                      "hdrl.heads=2"])
+    torch.manual_seed(5)
+    agent, retask = build_agent("hdrl", lc).eval(), build_retask(lc.retask_net).eval()
+    with torch.no_grad():
+        agent.goal_head[-1].bias.copy_(torch.tensor([0.0, 4.0, 4.0, 0.0]))  # groom often
+    path = save_checkpoint(tmp_path / "split.pt", "hdrl", lc, agent, retask, {})
+    onnx = make_onnx(lc.world, 0, export(path, tmp_path / "split.onnx"), algo="hdrl")
+    ref = LearnedPolicy(lc, "hdrl", agent, retask)
+    world = World(lc.world, [generate(lc.world, s) for s in SEEDS])
+    offloads = 0
+    while world.t < world.horizon:
+        want = ref.act(world.obs)
+        _same(onnx.act(world.obs), want, lc.world.retask.adopt_threshold, f"t={world.t}")
+        offloads += int((want[0] == GROOM_OFFLOAD).sum())
+        world.step(*want)
+    assert offloads > 0
+
