@@ -118,6 +118,16 @@ def _wild(agent, seed):
     return agent
 
 
+def _explore(agent, algo: str, o, eps: float, rng, gen):
+    """(goals, actions) as training explores: DDQN epsilon-greedy, PG sampled."""
+    with torch.no_grad():
+        if algo == "ddqn":
+            return ddqn.act_epsilon(agent, o, eps, rng)
+        e, gl, _ = agent.heads(o)
+        goals = pg.sample_masked(gl, gen)
+        return goals, pg.sample_masked(agent.worker_logits(e, o, goals), gen)
+
+
 @pytest.mark.parametrize("algo", ["ddqn", "pg"])
 def test_masks_are_never_violated(cfg, algo):
     agent = _wild(build_agent(algo, cfg), 1)
@@ -127,13 +137,8 @@ def test_masks_are_never_violated(cfg, algo):
     done = False
     while not done:
         o = obs_tensors(obs)
+        goals, actions = _explore(agent, algo, o, 0.3, rng, gen)
         with torch.no_grad():
-            if algo == "ddqn":
-                goals, actions = ddqn.act_epsilon(agent, o, 0.3, rng)
-            else:
-                e, gl, _ = agent.heads(o)
-                goals = pg.sample_masked(gl, gen)
-                actions = pg.sample_masked(agent.worker_logits(e, o, goals), gen)
             g2, a2 = agent.greedy(o)
         for g, a in ((goals, actions), (g2, a2)):
             gm = goal_mask(o, agent.resource_mask)
@@ -185,13 +190,7 @@ def test_under_split_groom_sets_each_groom_goal_takes_its_action(cfg, algo):
     seen, done = set(), False
     while not done:
         o = obs_tensors(obs)
-        with torch.no_grad():
-            if algo == "ddqn":
-                goals, actions = ddqn.act_epsilon(agent, o, 0.5, rng)
-            else:
-                e, gl, _ = agent.heads(o)
-                goals = pg.sample_masked(gl, gen)
-                actions = pg.sample_masked(agent.worker_logits(e, o, goals), gen)
+        goals, actions = _explore(agent, algo, o, 0.5, rng, gen)
         for g, a in ((GOAL_OFFLOAD, GROOM_OFFLOAD), (GOAL_RECHARGE, GROOM_RECHARGE)):
             assert (actions[goals == g] == a).all()
             seen |= {g} if (goals == g).any() else set()
