@@ -133,7 +133,7 @@ class TracedGreedy:
         blocks = blocks or worker_blocks(out[-1])
         actions = self.cache(("actions", blocks), sig,
                              lambda: _ActionStage(self.agent.worker, blocks,
-                                                                  self.agent.split_groom),
+                                                  self.agent.split_groom),
                              obs + out)
         return out[-1], actions
 

@@ -34,10 +34,17 @@ from bee_sim.vector_env import VectorBeeEnv
 
 from .config import FinetuneConfig, LearnerConfig
 from .encoders import ObsTensors, obs_tensors
-from .loop import Run, score_stats
+from .loop import Run, on_device, score_stats
 from .pg import PGAgent, log_softmax_masked, sample_masked
 
 FIELDS = ("bee", "tasks", "task_mask", "action_mask")
+
+
+def joint_logp(lp_goal: torch.Tensor, lp_action: torch.Tensor, goals: torch.Tensor,
+               actions: torch.Tensor) -> torch.Tensor:
+    """log pi(g | s) + log pi(a | s, g) from the two levels' log-softmaxes."""
+    return (lp_goal.gather(-1, goals[:, None])[:, 0]
+            + lp_action.gather(-1, actions[:, None])[:, 0])
 
 
 # ---------------------------------------------------------------------------- 1. rollout
@@ -63,8 +70,8 @@ def collect(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
         goals = sample_masked(g_logits, gen)
         w_logits = agent.worker_logits(e, o, goals)
         actions = sample_masked(w_logits, gen)
-        logp = (log_softmax_masked(g_logits).gather(-1, goals[:, None])[:, 0]
-                + log_softmax_masked(w_logits).gather(-1, actions[:, None])[:, 0])
+        logp = joint_logp(log_softmax_masked(g_logits), log_softmax_masked(w_logits), goals,
+                          actions)
         live = torch.from_numpy(env.active.reshape(-1))
         load = obs.bee[..., Bee.LOAD].reshape(-1)
         claims = claim_scores(retask, obs, world, cfg.retask_net)
@@ -116,8 +123,7 @@ def ppo_loss(agent: PGAgent, mb: dict, f: FinetuneConfig, policy: bool
     lp_g_all = log_softmax_masked(g_logits)
     w_logits = agent.worker_logits(e, o, mb["goal"])
     lp_w_all = log_softmax_masked(w_logits)
-    logp = (lp_g_all.gather(-1, mb["goal"][:, None])[:, 0]
-            + lp_w_all.gather(-1, mb["action"][:, None])[:, 0])
+    logp = joint_logp(lp_g_all, lp_w_all, mb["goal"], mb["action"])
     ratio = torch.exp(logp - mb["logp"])
     adv = mb["adv"]
     surrogate = torch.min(ratio * adv, ratio.clamp(1 - f.clip, 1 + f.clip) * adv)
@@ -183,9 +189,8 @@ def finetune(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, run: Run, fi
     gen = torch.Generator().manual_seed(t.seed + 1)
     start, elapsed = 0, 0.0
     if state is not None:
-        agent.to(device)
-        opt.load_state_dict(state["opt"])
-        agent.to("cpu")
+        with on_device(agent, device):
+            opt.load_state_dict(state["opt"])
         gen.set_state(state["gen"])
         start, elapsed = state["iteration"], state["elapsed"]
     for it in range(start, f.updates):
@@ -193,9 +198,8 @@ def finetune(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, run: Run, fi
         agent.eval()
         data, stats = collect(agent, retask, cfg, first + it, gen)
         agent.train()
-        agent.to(device)
-        logs = update(agent, opt, data, cfg, it >= f.value_warmup, gen, device)
-        agent.to("cpu")
+        with on_device(agent, device):
+            logs = update(agent, opt, data, cfg, it >= f.value_warmup, gen, device)
         elapsed += time.monotonic() - t0
         done = cfg.hdrl.rounds * cfg.hdrl.rollouts + it + 1
         row = {"round": cfg.hdrl.rounds + it, "stage": "ppo", "episodes": done * t.envs,

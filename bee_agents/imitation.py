@@ -33,7 +33,7 @@ from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
 
-from .config import ConfigError, LearnerConfig
+from .config import LearnerConfig
 from .encoders import ObsTensors, obs_tensors
 from .finetune import finetune
 from .hierarchy import (
@@ -44,7 +44,7 @@ from .hierarchy import (
     goal_mask,
     worker_mask,
 )
-from .loop import Progress, Run, score_stats
+from .loop import Progress, Run, device_of, on_device, score_stats
 from .pg import PGAgent, log_softmax_masked
 
 FIELDS = ("bee", "tasks", "task_mask", "action_mask")
@@ -191,14 +191,6 @@ def fit(agent: PGAgent, opt: torch.optim.Optimizer, data: dict, epochs: int, bat
 
 # ---------------------------------------------------------------------------- 4. training
 
-def device_of(cfg: LearnerConfig) -> torch.device:
-    """`training.device`, refused in one line when this torch cannot use it."""
-    if cfg.training.device == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"training.device: cuda, but this torch "
-                          f"({torch.__version__}) sees no CUDA device; use cpu")
-    return torch.device(cfg.training.device)
-
-
 def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) -> PGAgent:
     """`hdrl.rounds` rounds of `hdrl.rollouts` batched rollouts each (their horizons cycle
     through `hdrl.horizons`: a curriculum over T), imitating the teacher; then
@@ -216,9 +208,8 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
     state = run.load_resume() if resume else None
     if state is not None:
         agent.load_state_dict(state["agent"])
-        agent.to(device)   # the optimiser's state goes where its parameters are
-        opt.load_state_dict(state["opt"])
-        agent.to("cpu")
+        with on_device(agent, device):   # the optimiser's state goes where its parameters are
+            opt.load_state_dict(state["opt"])
         gen.set_state(state["gen"])
         rng.bit_generator.state = state["rng"]
         start, elapsed, data = state["round"], state["elapsed"], state["data"]
@@ -237,9 +228,8 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
         new_data = {key: v[keep] for key, v in new_data.items()}
         data = new_data if data is None else {k: torch.cat([data[k], new_data[k]]) for k in data}
         agent.train()
-        agent.to(device)
-        logs = fit(agent, opt, data, h.epochs, h.batch, h.grad_clip, gen, device)
-        agent.to("cpu")
+        with on_device(agent, device):
+            logs = fit(agent, opt, data, h.epochs, h.batch, h.grad_clip, gen, device)
         elapsed += time.monotonic() - t0
         row = {"round": rnd, "episodes": (rnd + 1) * h.rollouts * t.envs,
                "pollen": float(np.mean([s["pollen"] for s in stats])),

@@ -10,11 +10,13 @@ horizon `training.horizons[r % len]`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +34,25 @@ from bee_sim.schema import ConfigError
 from .acting import LearnedPolicy
 from .checkpoint import save_checkpoint
 from .config import LearnerConfig, from_record
+
+
+def device_of(cfg: LearnerConfig) -> torch.device:
+    """`training.device`, refused in one line when this torch cannot use it."""
+    if cfg.training.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"training.device: cuda, but this torch "
+                          f"({torch.__version__}) sees no CUDA device; use cpu")
+    return torch.device(cfg.training.device)
+
+
+@contextlib.contextmanager
+def on_device(agent: nn.Module, device: torch.device) -> Iterator[None]:
+    """The agent on `device` for an update (or for loading its optimiser's state, which
+    follows its parameters), then back on the CPU, where the rollouts run."""
+    agent.to(device)
+    try:
+        yield
+    finally:
+        agent.to("cpu")
 
 
 def episode_seeds(cfg: LearnerConfig, rollout: int) -> list[int]:

@@ -25,8 +25,7 @@ from bee_retask.train import train_retask
 
 from .algos import REGISTRY
 from .config import ALGOS, ConfigError, LearnerConfig
-from .imitation import device_of
-from .loop import Run
+from .loop import Run, device_of
 
 
 def retask_for(cfg: LearnerConfig, run_dir: Path, log: Callable[[str], None]) -> RetaskNet:
