@@ -101,8 +101,9 @@ def read_checkpoint(path: str | os.PathLike, algo: str | None = None) -> Checkpo
 
 
 def check_compatible(path: str | os.PathLike, trained: Config, world: Config) -> None:
-    """The world a checkpoint can act in: same grid and task-slot count it was trained on."""
-    for key in ("grid", "max_tasks"):
+    """The world a checkpoint can act in: same grid, task-slot count and scale of the steps
+    remaining as it was trained on."""
+    for key in ("grid", "max_tasks", "steps_left_scale"):
         a, b = getattr(trained.env, key), getattr(world.env, key)
         if a != b:
             raise CheckpointError(f"checkpoint {path}: trained with env.{key}={a}, "

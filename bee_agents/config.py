@@ -64,6 +64,7 @@ class AgentConfig:
     harvest_range: float = spec(0.0, None)
     resource_goal_mask: bool = spec()
     groom_sets: str = spec(choices=("shared", "split"))   # eq. 14 as written, or one action each
+    steps_left: bool = spec()   # the encoder also sees the steps remaining (not only t / T)
     distance_shaping: bool = spec()
 
     def check(self, source: str) -> None:

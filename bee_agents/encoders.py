@@ -49,7 +49,7 @@ BEE_XY, FL_XY = _columns([Bee.X, Bee.Y]), _columns([Fl.X, Fl.Y])
 @dataclass
 class ObsTensors:
     """One observation as flat tensors: A = B * N agents."""
-    bee: torch.Tensor          # (A, 6) float
+    bee: torch.Tensor          # (A, 7) float, BEE_FEATURES
     tasks: torch.Tensor        # (A, K, 9) float
     task_mask: torch.Tensor    # (A, K) bool
     action_mask: torch.Tensor  # (A, 3 + K) bool
@@ -223,6 +223,9 @@ class TaskAwareEncoder(nn.Module):
         self.grid = grid
         self.spatial = SpatialEncoder(d, grid, enc.pos_freqs, enc.harvest_range)
         self.temporal = TemporalEncoder(d, enc.time_scale)
+        # `steps_left`: the steps remaining, embedded as t is (their share of
+        # env.steps_left_scale steps, times time_scale)
+        self.remaining = TemporalEncoder(d, enc.time_scale) if enc.steps_left else None
         self.bee_mlp = mlp(len(BEE_IN), d, d)
         self.task_mlp = mlp(len(Fl), d, d)  # [x_flower(6); u_j; w_j; h_j]
         self.pool = AttentionPool(d, heads, enc.query_dim)
@@ -240,6 +243,8 @@ class TaskAwareEncoder(nn.Module):
         s = self.spatial(xy, valid, d)
         s_bee, s_fl = s[:, 0], s[:, 1:]
         t_embed = self.temporal(o.bee[:, Bee.TIME])
+        if self.remaining is not None:
+            t_embed = t_embed + self.remaining(o.bee[:, Bee.STEPS_LEFT])
         h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
         flowers = self.task_mlp(o.tasks) + s_fl
         h_tasks = self.pool(flowers, o.task_mask)

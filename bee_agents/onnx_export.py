@@ -5,7 +5,7 @@
 `export(checkpoint, out)` loads any checkpoint (load_checkpoint: DDQN or PG, version 1 or 2)
 and writes ONE ONNX file holding both networks of its deterministic acting, one graph:
 
-    inputs   bee           (A, 6) float32     the bees' features, A = B * N bees
+    inputs   bee           (A, 7) float32     the bees' features, A = B * N (6 in older files)
              tasks         (A, K, 9) float32  their task slots; K may be any size (see below)
              task_mask     (A, K) bool
              action_mask   (A, 3 + K) bool
@@ -135,6 +135,8 @@ def _encode(enc: nn.Module, o: ObsTensors) -> Encoded:
     s = _spatial(enc.spatial, xy, valid, d)
     s_bee, s_fl = s[:, 0], s[:, 1:]
     t_embed = enc.temporal(o.bee[:, Bee.TIME])
+    if enc.remaining is not None:
+        t_embed = t_embed + enc.remaining(o.bee[:, Bee.STEPS_LEFT])
     h_bee = enc.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
     flowers = enc.task_mlp(o.tasks) + s_fl
     h_tasks = enc.pool(flowers, o.task_mask)

@@ -150,6 +150,8 @@ class OnnxPolicy:
                                   f"those this code feeds ({', '.join(INPUTS)} -> "
                                   f"{', '.join(OUTPUTS)})")
         self.outputs = list(OUTPUTS)
+        # a graph exported before STEPS_LEFT was observed takes the first 6 bee features
+        self.bee_width = int(self.sess.get_inputs()[0].shape[1])
         self.threads = threads
         self._one: Any = None  # the session for one bee (an agent's), its sizes fixed
         self._one_bee(world.env.max_tasks)
@@ -165,7 +167,7 @@ class OnnxPolicy:
     def act(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
         B, N, K = obs.tasks.shape[:3]
         A = B * N
-        bee = np.ascontiguousarray(obs.bee.reshape(A, -1), dtype=np.float32)
+        bee = np.ascontiguousarray(obs.bee.reshape(A, -1)[:, :self.bee_width], dtype=np.float32)
         tasks = obs.tasks.reshape(A, K, -1)
         task_mask = obs.task_mask.reshape(A, K) > 0
         action_mask = obs.action_mask.reshape(A, HARVEST + K) > 0

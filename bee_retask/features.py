@@ -1,6 +1,6 @@
 """Features of one (candidate bee, orphaned flower) pair, from the bee's own observation (sec. 4.8).
 
-    bee      x_bee: the bee's 6 observation features
+    bee      x_bee: the bee's 6 observation features of Table 3 (not STEPS_LEFT)
     flower   x_o: the orphan's 9 observation features (position, window, priority, hard flag,
              urgency, in-reach for this bee)
     path     [d_norm; theta_dev; s_path]: wrapped Manhattan distance / g; the angle between the
@@ -25,7 +25,8 @@ from bee_sim.core.reach import column_gap, steps_until_reach
 
 from .config import RetaskNetConfig
 
-BEE_DIM, FLOWER_DIM, PATH_DIM, CONTEXT_DIM = len(Bee), len(Fl), 3, 4
+BEE_COLUMNS = [Bee.X, Bee.Y, Bee.LOAD, Bee.TERMINATED, Bee.ENERGY, Bee.TIME]
+BEE_DIM, FLOWER_DIM, PATH_DIM, CONTEXT_DIM = len(BEE_COLUMNS), len(Fl), 3, 4
 DIM = BEE_DIM + FLOWER_DIM + PATH_DIM + CONTEXT_DIM
 SLICES = {"bee": slice(0, BEE_DIM),
           "flower": slice(BEE_DIM, BEE_DIM + FLOWER_DIM),
@@ -63,7 +64,8 @@ def pair_features(obs: Observation, world: Config,
     cap = 1.0 - bee[..., Bee.LOAD]
     ctx = np.stack([n_open / K, u_bar, w / K, cap], axis=-1)
 
-    feats = np.concatenate([np.broadcast_to(bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
+    x_bee = bee[..., BEE_COLUMNS]
+    feats = np.concatenate([np.broadcast_to(x_bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
                             np.broadcast_to(ctx[:, :, None], (B, N, O, CONTEXT_DIM))], axis=-1)
     return feats.astype(np.float32), eligible_pairs(obs)
 

@@ -121,6 +121,7 @@ class EnvConfig:
     max_tasks: int = _spec(1, 100000)
     max_orphans: int = _spec(1, 100000)
     action_mask: str = _spec(choices=("rules", "pays"))
+    steps_left_scale: int = _spec(1, 10**9)
 
 
 @schema

@@ -138,7 +138,7 @@ cfg = load_config()
 K, O = cfg.env.max_tasks, cfg.env.max_orphans
 {load}
 z = lambda *shape, dtype=np.float32: np.zeros(shape, dtype)
-obs = Observation(bee=np.full((1, 1, 6), 0.5, np.float32), tasks=z(1, 1, K, 9),
+obs = Observation(bee=np.full((1, 1, 7), 0.5, np.float32), tasks=z(1, 1, K, 9),
                   task_mask=z(1, 1, K, dtype=np.int8), orphans=z(1, 1, O, 9),
                   orphan_mask=np.ones((1, 1, O), np.int8),
                   action_mask=np.ones((1, 1, 3 + K), np.int8),

@@ -11,6 +11,7 @@ env:
   assignment: reachable    # reachable: each flower to a bee whose row can reach it (balanced); random: paper's blind draw
   max_tasks: 24            # task-set slots in an observation (initial task set + adopted orphans)
   max_orphans: 16          # orphan-list slots in an observation (the first 16 orphans by flower id)
+  steps_left_scale: 1000   # S: bees observe the steps remaining as min(T - t, S) / S
   action_mask: rules       # the observation's mask: rules (what the rules allow) or pays (also no harvest into a full load, where it would keep nothing; docs/rules.md)
 
 flowers:

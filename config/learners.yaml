@@ -21,6 +21,7 @@ ddqn:                      # Table 4; the rest are our choices (docs/learners.md
   reward_scale: 0.1        # env reward x this before learning (the env's reward is unchanged)
   resource_goal_mask: true # no GROOM_OFFLOAD on an empty load, no GROOM_RECHARGE at full energy
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
+  steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
   distance_shaping: true   # Delta Q_j of sec. 4.6
   pos_freqs: 8             # omega_k = 2^k, k < pos_freqs (eq. 13; d/8 = 8 at d = 64)
   query_dim: 32            # the learnable attention-pool query q (sec. 4.3)
@@ -40,6 +41,7 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   normalize_advantage: false # true standardises A_t per update (it stalled PG at 0.005)
   resource_goal_mask: true # the resource-aware goal mask m_t of sec. 4.7
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
+  steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
   distance_shaping: false  # the Delta Q_j term is DDQN's (sec. 4.6)
   retask_coef: 1.0         # weight of the joint retask term of eq. 18 (0 keeps the net frozen)
   act: sample              # a trained PG acts by sampling its two distributions (the policy REINFORCE optimised) or by their modes
@@ -65,6 +67,7 @@ hdrl:                      # the default learned policy: PG's network taught by 
   heads: 4
   resource_goal_mask: true
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
+  steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
   distance_shaping: false
   pos_freqs: 8
   query_dim: 32

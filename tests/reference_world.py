@@ -43,7 +43,7 @@ class Observation:
     the slot arrays beyond the mask are zero. `task_ids` / `orphan_ids` name the flower in
     each slot (-1 when empty) for the layers that address flowers by id.
     """
-    bee: np.ndarray          # (B, N, 6) float32, BEE_FEATURES
+    bee: np.ndarray          # (B, N, 7) float32, BEE_FEATURES
     tasks: np.ndarray        # (B, N, K, 9) float32, FLOWER_FEATURES
     task_mask: np.ndarray    # (B, N, K) int8
     orphans: np.ndarray      # (B, N, O, 9) float32, FLOWER_FEATURES (in_reach is per bee)
@@ -102,7 +102,8 @@ class World:
         self._bn = np.arange(self.N)[None, :]          # bee index
         b = cfg.bee
         g1 = max(self.grid - 1, 1)
-        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, self.horizon], float)
+        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, self.horizon,
+                                    cfg.env.steps_left_scale], float)
         self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
                                b.cost.harvest], dtype=np.int64)
         # energy a bee may spend on an action other than a recharge: it keeps the energy to
@@ -433,6 +434,7 @@ class World:
         bee[..., BeeFeature.TERMINATED] = dead
         bee[..., BeeFeature.ENERGY] = self.energy
         bee[..., BeeFeature.TIME] = t
+        bee[..., BeeFeature.STEPS_LEFT] = min(T - t, self._bee_scale[BeeFeature.STEPS_LEFT])
         bee = (bee / self._bee_scale).astype(np.float32)  # divide in float64: exact rounding
         return Observation(bee=bee, tasks=tasks, task_mask=self._slot_filled.view(np.int8).copy(),
                            orphans=orphans, orphan_mask=orphan_mask, action_mask=action_mask,

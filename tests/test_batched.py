@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bee_sim.core import generate
+from bee_sim.core import BEE_FEATURES, generate
 from bee_sim.env import BeeForagingEnv
 from bee_sim.vector_env import VectorBeeEnv
 
@@ -167,7 +167,7 @@ def test_state_is_the_whole_world_in_the_unit_box(tiny_cfg):
     rng = np.random.default_rng(3)
     first = world.state()
     assert first.shape == (2, world.state_size) and first.dtype == np.float32
-    assert world.state_size == tiny_cfg.env.bees * 6 + tiny_cfg.env.flowers * 10
+    assert world.state_size == tiny_cfg.env.bees * len(BEE_FEATURES) + tiny_cfg.env.flowers * 10
     while world.t < world.horizon:
         world.step(_masked_actions(rng, world.obs), rng.random((2, world.N, world.O)))
         state = world.state()
@@ -175,7 +175,7 @@ def test_state_is_the_whole_world_in_the_unit_box(tiny_cfg):
         # each row's state is the state of that scenario alone
         np.testing.assert_array_equal(state[1], world.take([1]).state()[0])
     assert not np.array_equal(state, first)
-    orphan = state[:, tiny_cfg.env.bees * 6:].reshape(2, -1, 10)[..., -1]
+    orphan = state[:, tiny_cfg.env.bees * len(BEE_FEATURES):].reshape(2, -1, 10)[..., -1]
     np.testing.assert_array_equal(orphan, world.orphan_flags())
 
 

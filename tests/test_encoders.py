@@ -16,6 +16,7 @@ from bee_agents.encoders import (
     TemporalEncoder,
     obs_tensors,
 )
+from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.vector_env import VectorBeeEnv
 
 
@@ -104,3 +105,19 @@ def test_temporal_frequencies_are_log_spaced():
     assert nu[1] / nu[0] == pytest.approx(nu[2] / nu[1], rel=1e-5)
     assert nu[-1] == pytest.approx(math.exp(-7 * math.log(1000) / 8), rel=1e-5)
     assert te(torch.tensor([0.0, 0.5])).shape == (2, 16)
+
+
+@pytest.mark.parametrize("steps_left", [False, True])
+def test_the_steps_remaining_reach_the_embedding_only_when_asked(steps_left):
+    """`steps_left: false` is the paper's encoder: STEPS_LEFT changes nothing. With it on,
+    two states that differ only in the steps remaining (the same t / T at another T) are
+    told apart."""
+    c = load_learner_config("tiny", ["pg.embed_dim=16", f"pg.steps_left={str(steps_left).lower()}"])
+    env = VectorBeeEnv(c.world)
+    o = obs_tensors(env.reset([1, 2]))
+    enc = encoder(c)
+    other = ObsTensors(o.bee.clone(), o.tasks, o.task_mask, o.action_mask)
+    other.bee[:, Bee.STEPS_LEFT] *= 0.5
+    with torch.no_grad():
+        moved = (enc(o).z - enc(other).z).abs().amax()
+    assert (moved > 1e-4) == steps_left

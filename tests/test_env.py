@@ -9,7 +9,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import bee_sim
-from bee_sim.core import generate
+from bee_sim.core import BEE_FEATURES, generate
 from bee_sim.env import BeeForagingEnv
 
 
@@ -92,7 +92,7 @@ def test_the_state_space_comes_from_the_config_without_a_world(tiny_cfg):
     env = bee_sim.parallel_env(config=tiny_cfg)
     space = env.state_space
     e = tiny_cfg.env
-    assert space.shape == (e.bees * 6 + e.flowers * 10,)
+    assert space.shape == (e.bees * len(BEE_FEATURES) + e.flowers * 10,)
     assert space.dtype == np.float32
     assert (space.low == 0).all() and (space.high == 1).all()
     assert env.state_space is space   # one object: seeding it sticks

@@ -32,7 +32,7 @@ from bee_agents.onnx_policy import (
     read_record,
 )
 from bee_sim.config import load_config
-from bee_sim.core import GROOM_OFFLOAD, World, generate
+from bee_sim.core import BEE_FEATURES, GROOM_OFFLOAD, World, generate
 
 SEEDS = (101, 102, 103)   # three held-out-style scenarios, played together (B = 3)
 EVERY = 8                 # one-bee slices are checked on every EVERY-th step
@@ -130,7 +130,7 @@ def test_acting_with_onnx_imports_no_torch(exported):
             "from bee_sim.core.world import Observation; import numpy as np; "
             "cfg = load_config(); K, O = cfg.env.max_tasks, cfg.env.max_orphans; "
             "z = lambda *s, t=np.float32: np.zeros(s, t); "
-            "obs = Observation(bee=z(1, 1, 6), tasks=z(1, 1, K, 9), "
+            "obs = Observation(bee=z(1, 1, 7), tasks=z(1, 1, K, 9), "
             "task_mask=z(1, 1, K, t=np.int8), "
             "orphans=z(1, 1, O, 9), orphan_mask=np.ones((1, 1, O), np.int8), "
             "action_mask=np.ones((1, 1, 3 + K), np.int8), task_ids=z(1, 1, K, t=np.int64), "
@@ -223,6 +223,46 @@ def test_entry_points_once_installed(cfg, tmp_path):
         pytest.skip("reinstall (colcon build or pip install -e .) to register ddqn-onnx, pg-onnx")
     with pytest.raises(OnnxPolicyError, match="not found"):
         make_policy("pg-onnx", cfg, checkpoint=str(tmp_path / "none.onnx"))
+
+
+@pytest.mark.torch
+def test_a_policy_that_reads_the_steps_remaining_exports_them(tmp_path, one_thread):
+    """`steps_left: true` adds an embedding of STEPS_LEFT to the graph: exported, the policy
+    chooses torch's actions at every step of episodes at two horizons. Without the term in
+    the graph, its z would be that of another state."""
+    import torch
+
+    from bee_agents.acting import LearnedPolicy
+    from bee_agents.algos import build_agent
+    from bee_agents.checkpoint import save_checkpoint
+    from bee_agents.config import load_learner_config
+    from bee_agents.onnx_export import export
+    from bee_retask.net import build as build_retask
+
+    lc = load_learner_config("tiny", ["hdrl.steps_left=true", "hdrl.embed_dim=16",
+                                      "training.save_dtype=float32", "hdrl.heads=2"])
+    torch.manual_seed(6)
+    agent, retask = build_agent("hdrl", lc).eval(), build_retask(lc.retask_net).eval()
+    path = save_checkpoint(tmp_path / "left.pt", "hdrl", lc, agent, retask, {})
+    onnx = make_onnx(lc.world, 0, export(path, tmp_path / "left.onnx"), algo="hdrl")
+    assert onnx.bee_width == len(BEE_FEATURES)
+    ref = LearnedPolicy(lc, "hdrl", agent, retask)
+    for T in (lc.world.env.horizon, 2 * lc.world.env.horizon):
+        w = lc.world.replace(**{"env.horizon": T})
+        world = World(w, [generate(w, s) for s in SEEDS])
+        while world.t < world.horizon:
+            want = ref.act(world.obs)
+            _same(onnx.act(world.obs), want, w.retask.adopt_threshold, f"T={T} t={world.t}")
+            world.step(*want)
+
+
+def test_an_onnx_file_from_before_steps_left_acts_on_todays_observation(cfg):
+    """The shipped graphs take 6 bee features; today's observation has 7."""
+    policy = make_onnx(cfg, 0, "checkpoints/hdrl.onnx", algo="hdrl")
+    assert policy.bee_width == 6 < len(BEE_FEATURES)
+    world = World(cfg, [generate(cfg, 3)])
+    actions, _ = policy.act(world.obs)
+    assert actions.shape == (1, cfg.env.bees)
 
 
 @pytest.mark.torch

@@ -7,6 +7,7 @@ import pytest
 from conftest import hand_scenario
 
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, in_reach
+from bee_sim.core.features import BeeFeature
 from bee_sim.core.reach import steps_until_reach
 
 E_MAX = 2000
@@ -21,6 +22,24 @@ def one_bee_world(cfg, flower: dict | None = None, *, grid=5, horizon=10, bee=(2
 
 def step1(world, action, claims=None):
     return world.step(np.array([[action]]), claims)
+
+
+# ---------------------------------------------------------------- the observed time
+
+@pytest.mark.parametrize("scale", [1000, 4])
+def test_bees_observe_the_steps_remaining_up_to_the_scale(tiny_cfg, scale):
+    """t / T says what share of the episode is left; STEPS_LEFT says how many steps, capped
+    at env.steps_left_scale, in every scenario of a batch with mixed horizons."""
+    cfg = tiny_cfg.replace(**{"env.steps_left_scale": scale})
+    world = World(cfg, [hand_scenario(5, T, [(2, 0, None)], [dict(row=2, col=1, owner=0)])
+                        for T in (6, 10)])
+    for t in range(6):
+        got = world.obs.bee[:, 0, BeeFeature.STEPS_LEFT]
+        want = [min(T - t, scale) / scale for T in (6, 10)]
+        np.testing.assert_array_equal(got, np.float32(want), err_msg=f"t={t}")
+        np.testing.assert_array_equal(world.obs.bee[:, 0, BeeFeature.TIME],
+                                      np.float32([t / 6, t / 10]))
+        world.step(np.zeros((2, 1), np.int64), None)
 
 
 # ---------------------------------------------------------------- movement and reach

@@ -10,13 +10,18 @@ from enum import IntEnum
 
 
 class BeeFeature(IntEnum):
-    """Columns of `Observation.bee`: position, load and energy as shares, failure, time."""
+    """Columns of `Observation.bee`: position, load and energy as shares, failure, time.
+
+    The first six are Table 3's. STEPS_LEFT is ours: t / T alone does not say how many steps
+    a share of T is, so a policy that serves every horizon cannot tell whether a window of
+    0.05 T holds one pass of a flower or four (docs/rules.md, observation)."""
     X = 0            # column / (g - 1)
     Y = 1            # row / (g - 1)
     LOAD = 2         # pollen carried / capacity
     TERMINATED = 3   # 1 once the bee has failed
     ENERGY = 4       # energy / E_max
     TIME = 5         # t / T
+    STEPS_LEFT = 6   # min(T - t, S) / S, S = env.steps_left_scale steps
 
 
 class FlowerFeature(IntEnum):

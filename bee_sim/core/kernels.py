@@ -56,7 +56,7 @@ _KERNELS += ["_share", "_not_to_pass_up", "_in_reach"]
 _X, _Y, _HARVESTED = int(FlowerFeature.X), int(FlowerFeature.Y), int(FlowerFeature.HARVESTED)
 _T_MAX, _URGENCY, _IN_REACH = (int(FlowerFeature.T_MAX), int(FlowerFeature.URGENCY),
                                int(FlowerFeature.IN_REACH))
-_B_X, _B_Y, _B_LOAD, _B_TERM, _B_ENERGY, _B_TIME = (int(f) for f in BeeFeature)
+_B_X, _B_Y, _B_LOAD, _B_TERM, _B_ENERGY, _B_TIME, _B_LEFT = (int(f) for f in BeeFeature)
 _DN, _OFF, _REC, _HV = DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST
 
 # a scenario's counters, rows of the (len(STATS), B) array `World._stats`
@@ -172,6 +172,7 @@ def observe(t: np.ndarray, horizon: np.ndarray, bee_col: np.ndarray, bee_row: np
         tb = t[b]
         time_frac = tb / horizon[b]
         now_frac = np.float32(time_frac)
+        left = min(horizon[b] - tb, bee_scale[_B_LEFT]) / bee_scale[_B_LEFT]
         for i in range(N):
             col = bee_col[b, i]
             spare = energy[b, i] - spend_above
@@ -215,6 +216,7 @@ def observe(t: np.ndarray, horizon: np.ndarray, bee_col: np.ndarray, bee_row: np
             bee[b, i, _B_TERM] = np.float32(0.0) if active else np.float32(1.0)
             bee[b, i, _B_ENERGY] = np.float32(energy[b, i] / bee_scale[4])
             bee[b, i, _B_TIME] = np.float32(time_frac)
+            bee[b, i, _B_LEFT] = np.float32(left)
 
 
 @_compiled

@@ -61,7 +61,7 @@ class Observation:
     the slot arrays beyond the mask are zero. `task_ids` / `orphan_ids` name the flower in
     each slot (-1 when empty) for the layers that address flowers by id.
     """
-    bee: np.ndarray          # (B, N, 6) float32, BEE_FEATURES
+    bee: np.ndarray          # (B, N, 7) float32, BEE_FEATURES
     tasks: np.ndarray        # (B, N, K, 9) float32, FLOWER_FEATURES
     task_mask: np.ndarray    # (B, N, K) int8
     orphans: np.ndarray      # (B, N, O, 9) float32, FLOWER_FEATURES (in_reach is per bee)
@@ -122,7 +122,8 @@ class World:
         b, rw = cfg.bee, cfg.reward
         g1 = max(self.grid - 1, 1)
         # the scales of the bee features; the time's is each row's horizon
-        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, 1], float)
+        self._bee_scale = np.array([g1, g1, b.capacity, 1, b.energy_max, 1,
+                                    cfg.env.steps_left_scale], float)
         self._cost = np.array([b.cost.do_nothing, b.cost.offload, b.cost.recharge,
                                b.cost.harvest], dtype=np.int64)
         # energy a bee may spend on an action other than a recharge: it keeps the energy to

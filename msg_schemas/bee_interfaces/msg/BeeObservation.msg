@@ -6,7 +6,7 @@ uint32 step
 uint32 bee
 int32 row             # the bee's cell (bee_state has it as shares of the grid)
 int32 col
-float32[] bee_state   # 6: x, y, load, terminated, energy, time
+float32[] bee_state   # 7: x, y, load, terminated, energy, time, steps_left
 int32[] task_ids      # K flower ids, -1 where the slot is empty
 float32[] tasks       # K x 9
 uint8[] task_mask     # K
