@@ -14,7 +14,7 @@ class BeeFeature(IntEnum):
 
     The first six are Table 3's. STEPS_LEFT is ours: t / T alone does not say how many steps
     a share of T is, so a policy that serves every horizon cannot tell whether a window of
-    0.05 T holds one pass of a flower or four (docs/rules.md, observation)."""
+    0.05 T holds one pass of its flower or three (docs/rules.md, Observation)."""
     X = 0            # column / (g - 1)
     Y = 1            # row / (g - 1)
     LOAD = 2         # pollen carried / capacity
