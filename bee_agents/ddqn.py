@@ -19,10 +19,11 @@ import torch
 from torch import nn
 
 from bee_retask.net import RetaskNet, claim_scores
+from bee_sim.core import BEE_FEATURES, FLOWER_FEATURES
 from bee_sim.vector_env import VectorBeeEnv
 
 from .config import DDQNConfig, LearnerConfig
-from .encoders import Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
+from .encoders import OBS_FIELDS, Encoded, ObsTensors, TaskAwareEncoder, mlp, obs_tensors
 from .hierarchy import N_GOALS, Worker, context, goal_mask, greedy_actions, masked, worker_mask
 from .loop import Progress, Run, episode_seeds, n_rollouts, rollout_config, score_stats, total_steps
 
@@ -89,15 +90,15 @@ def epsilon_at(c: DDQNConfig, step: int, total: int) -> float:
 class Replay:
     """Ring buffer of per-bee transitions (s, g, a, r, s', done)."""
 
-    FIELDS = ("bee", "tasks", "task_mask", "action_mask")
 
     def __init__(self, capacity: int, K: int, seed: int):
         self.cap, self.n, self.pos = capacity, 0, 0
         self.rng = np.random.default_rng(seed)
-        shapes = {"bee": (6,), "tasks": (K, 9), "task_mask": (K,), "action_mask": (3 + K,)}
+        shapes = {"bee": (len(BEE_FEATURES),), "tasks": (K, len(FLOWER_FEATURES)),
+                  "task_mask": (K,), "action_mask": (3 + K,)}
         dt = {"bee": np.float32, "tasks": np.float32, "task_mask": bool, "action_mask": bool}
-        self.s = {k: np.zeros((capacity, *shapes[k]), dt[k]) for k in self.FIELDS}
-        self.s2 = {k: np.zeros((capacity, *shapes[k]), dt[k]) for k in self.FIELDS}
+        self.s = {k: np.zeros((capacity, *shapes[k]), dt[k]) for k in OBS_FIELDS}
+        self.s2 = {k: np.zeros((capacity, *shapes[k]), dt[k]) for k in OBS_FIELDS}
         self.goal = np.zeros(capacity, np.int64)
         self.action = np.zeros(capacity, np.int64)
         self.reward = np.zeros(capacity, np.float32)
@@ -111,7 +112,7 @@ class Replay:
         if idx.size == 0:
             return
         slots = (self.pos + np.arange(idx.size)) % self.cap
-        for k in self.FIELDS:
+        for k in OBS_FIELDS:
             self.s[k][slots] = getattr(o, k).numpy()[idx]
             self.s2[k][slots] = getattr(o2, k).numpy()[idx]
         self.goal[slots], self.action[slots] = goal[idx], action[idx]
@@ -121,7 +122,7 @@ class Replay:
 
     def sample(self, batch: int):
         i = self.rng.integers(0, self.n, batch)
-        mk = lambda s: ObsTensors(*(torch.from_numpy(s[k][i]) for k in self.FIELDS))
+        mk = lambda s: ObsTensors(*(torch.from_numpy(s[k][i]) for k in OBS_FIELDS))
         return (mk(self.s), torch.from_numpy(self.goal[i]), torch.from_numpy(self.action[i]),
                 torch.from_numpy(self.reward[i]), mk(self.s2), torch.from_numpy(self.done[i]))
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -53,6 +53,9 @@ class ObsTensors:
     tasks: torch.Tensor        # (A, K, 9) float
     task_mask: torch.Tensor    # (A, K) bool
     action_mask: torch.Tensor  # (A, 3 + K) bool
+
+
+OBS_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(ObsTensors))
 
 
 def obs_tensors(obs: Observation) -> ObsTensors:

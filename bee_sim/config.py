@@ -66,7 +66,7 @@ _SLOT_BYTES = 128    # per task slot of a bee, beside its reach row (env.grid bo
 #                      float64 (ids twice, window, pollen), 7 flags
 _ORPHAN_BYTES = 40   # per orphan slot a bee sees: 9 float32 features and a mask byte
 _FLOWER_BYTES = 128  # per flower: 9 float32 features, 10 int64/float64, 3 flags
-_BEE_BYTES = 256     # per bee: position, energy, load, failure, 6 float32 features, ...
+_BEE_BYTES = 256     # per bee: position, energy, load, failure, 7 float32 features, ...
 
 
 def world_bytes(env: EnvConfig) -> dict[str, int]:

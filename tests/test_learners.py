@@ -253,6 +253,21 @@ def test_tiny_pg_training_beats_random(tmp_path):
     assert last["episodes"] == 48 and last["eval_pollen"] == rows[-1]["eval_pollen"]
 
 
+def test_tiny_ddqn_training_fills_its_replay_and_checkpoints(tmp_path):
+    """DDQN's whole loop on a tiny budget: rollouts into the replay buffer (which holds the
+    whole observation), TD updates, an evaluation and a checkpoint that loads."""
+    cfg = load_learner_config("tiny", [
+        *SMALL, "env.horizon=16", "training.horizons=[16]", "training.episodes=8",
+        "training.envs=4", "training.eval_every=8", "training.eval_scenarios=2",
+        "retask_net.label_scenarios=1", "retask_net.epochs=1", "ddqn.batch=16",
+        "ddqn.learning_starts=100", "ddqn.update_every=1",
+        "training.save_dtype=float32"])
+    path = run_training("ddqn", cfg, out=tmp_path / "run", quiet=True)
+    _, _, agent, _, meta = load_checkpoint(path, "ddqn")
+    assert meta["episodes"] == 8 and meta["updates"] > 0
+    assert isinstance(agent, ddqn.DDQNAgent)
+
+
 @pytest.mark.parametrize("algo,dtype", [("ddqn", "float32"), ("pg", "float16")])
 def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
     cfg = cfg.replace(**{"training.save_dtype": dtype})
