@@ -234,6 +234,13 @@ class TaskAwareEncoder(nn.Module):
         self.pool = AttentionPool(d, heads, enc.query_dim)
         self.z_mlp = mlp(2 * d, d, d)
 
+    def time_embedding(self, bee: torch.Tensor) -> torch.Tensor:
+        """t_embed of t / T, plus that of the steps remaining with `steps_left`."""
+        t_embed = self.temporal(bee[:, Bee.TIME])
+        if self.remaining is not None:
+            t_embed = t_embed + self.remaining(bee[:, Bee.STEPS_LEFT])
+        return t_embed
+
     def forward(self, o: ObsTensors) -> Encoded:
         g1 = self.grid - 1
         bee_xy = o.bee[:, BEE_XY] * g1                                  # (A, 2) cells
@@ -245,10 +252,7 @@ class TaskAwareEncoder(nn.Module):
         d = self.spatial.pairwise_distance(xy)                          # (A, 1 + K, 1 + K)
         s = self.spatial(xy, valid, d)
         s_bee, s_fl = s[:, 0], s[:, 1:]
-        t_embed = self.temporal(o.bee[:, Bee.TIME])
-        if self.remaining is not None:
-            t_embed = t_embed + self.remaining(o.bee[:, Bee.STEPS_LEFT])
-        h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
+        h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + self.time_embedding(o.bee)
         flowers = self.task_mlp(o.tasks) + s_fl
         h_tasks = self.pool(flowers, o.task_mask)
         z = self.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))

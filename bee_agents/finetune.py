@@ -33,11 +33,9 @@ from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.vector_env import VectorBeeEnv
 
 from .config import FinetuneConfig, LearnerConfig
-from .encoders import ObsTensors, obs_tensors
+from .encoders import OBS_FIELDS, ObsTensors, obs_tensors
 from .loop import Run, on_device, score_stats
 from .pg import PGAgent, log_softmax_masked, sample_masked
-
-FIELDS = ("bee", "tasks", "task_mask", "action_mask")
 
 
 def joint_logp(lp_goal: torch.Tensor, lp_action: torch.Tensor, goals: torch.Tensor,
@@ -60,7 +58,7 @@ def collect(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
     env = VectorBeeEnv(world)
     obs = env.reset(t.episode_seeds(rollout * t.envs, t.envs))
     capacity = world.bee.capacity
-    steps: dict[str, list[torch.Tensor]] = {k: [] for k in (*FIELDS, "goal", "action", "logp",
+    steps: dict[str, list[torch.Tensor]] = {k: [] for k in (*OBS_FIELDS, "goal", "action", "logp",
                                                             "value", "reward", "live")}
     done = False
     while not done:
@@ -79,7 +77,7 @@ def collect(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
         # pollen stored this step: the rise of the bee's load (an offload empties it, and
         # never comes in the same step as a harvest)
         stored = np.maximum(obs.bee[..., Bee.LOAD].reshape(-1) - load, 0.0) * capacity
-        for k in FIELDS:
+        for k in OBS_FIELDS:
             steps[k].append(getattr(o, k))
         steps["goal"].append(goals)
         steps["action"].append(actions)
@@ -114,7 +112,7 @@ def ppo_loss(agent: PGAgent, mb: dict, f: FinetuneConfig, policy: bool
              ) -> tuple[torch.Tensor, dict]:
     """The clipped surrogate (with `policy`), the critic's error and the entropy bonus on one
     minibatch of live bee-steps."""
-    o = ObsTensors(*(mb[k] for k in FIELDS))
+    o = ObsTensors(*(mb[k] for k in OBS_FIELDS))
     e, g_logits, _ = agent.heads(o, value=False)
     value = agent.value_head(e.z.detach())[:, 0]
     v_loss = ((mb["ret"] - value) ** 2).mean()
@@ -201,8 +199,8 @@ def finetune(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, run: Run, fi
         with on_device(agent, device):
             logs = update(agent, opt, data, cfg, it >= f.value_warmup, gen, device)
         elapsed += time.monotonic() - t0
-        done = cfg.hdrl.rounds * cfg.hdrl.rollouts + it + 1
-        row = {"round": cfg.hdrl.rounds + it, "stage": "ppo", "episodes": done * t.envs,
+        row = {"round": cfg.hdrl.rounds + it, "stage": "ppo",
+               "episodes": (first + it + 1) * t.envs,
                "pollen": stats["pollen"], "samples": int(data["live"].sum()), **logs,
                "wall_s": round(elapsed, 1)}
         agent.eval()

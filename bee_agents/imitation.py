@@ -34,7 +34,7 @@ from bee_sim.policies import make_policy
 from bee_sim.vector_env import VectorBeeEnv
 
 from .config import LearnerConfig
-from .encoders import ObsTensors, obs_tensors
+from .encoders import OBS_FIELDS, ObsTensors, obs_tensors
 from .finetune import finetune
 from .hierarchy import (
     GOAL_NOTHING,
@@ -46,9 +46,6 @@ from .hierarchy import (
 )
 from .loop import Progress, Run, device_of, on_device, score_stats
 from .pg import PGAgent, log_softmax_masked
-
-FIELDS = ("bee", "tasks", "task_mask", "action_mask")
-
 
 # ---------------------------------------------------------------------------- the teachers
 
@@ -124,7 +121,7 @@ def gather(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
     first = rollout * t.envs
     obs = env.reset(t.episode_seeds(first, t.envs))
     teacher = make_teacher(cfg, world)
-    parts: dict[str, list[torch.Tensor]] = {k: [] for k in (*FIELDS, "goal", "action")}
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in (*OBS_FIELDS, "goal", "action")}
     done = False
     while not done:
         B, N = obs.bee.shape[:2]
@@ -136,7 +133,7 @@ def gather(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
             if h.beta > 0:
                 played = np.where(rng.random(played.shape) < h.beta, label, played)
         live = torch.from_numpy(obs.bee.reshape(B * N, -1)[:, Bee.TERMINATED] < 0.5)
-        for k in FIELDS:
+        for k in OBS_FIELDS:
             parts[k].append(getattr(o, k)[live])
         parts["action"].append(torch.from_numpy(label)[live])
         parts["goal"].append(torch.from_numpy(goal_of(label))[live])
@@ -149,7 +146,7 @@ def gather(agent: PGAgent, retask: RetaskNet, cfg: LearnerConfig, rollout: int,
 
 def imitation_loss(agent: PGAgent, batch: dict) -> tuple[torch.Tensor, dict]:
     """-(log pi(g* | s) + log pi(a* | s, g*)), the teacher's goal and action, averaged."""
-    o = ObsTensors(*(batch[k] for k in FIELDS))
+    o = ObsTensors(*(batch[k] for k in OBS_FIELDS))
     e, g_logits, _ = agent.heads(o, value=False)
     goals, actions = batch["goal"], batch["action"]
     lp_g = log_softmax_masked(g_logits).gather(-1, goals[:, None])[:, 0]
@@ -163,7 +160,7 @@ def imitation_loss(agent: PGAgent, batch: dict) -> tuple[torch.Tensor, dict]:
 def learnable(agent: PGAgent, data: dict) -> torch.Tensor:
     """Rows whose teacher label the learner's masks allow (the rules' mask, the goal mask):
     any other would be a label no policy of this shape can give."""
-    o = ObsTensors(*(data[k] for k in FIELDS))
+    o = ObsTensors(*(data[k] for k in OBS_FIELDS))
     g, a = data["goal"], data["action"]
     rows = torch.arange(len(g))
     return (goal_mask(o, agent.resource_mask, agent.split_groom)[rows, g]
@@ -213,6 +210,12 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
         gen.set_state(state["gen"])
         rng.bit_generator.state = state["rng"]
         start, elapsed, data = state["round"], state["elapsed"], state["data"]
+
+    def save(rounds: int, data: dict | None, **extra) -> None:
+        run.save_resume({"agent": agent.state_dict(), "opt": opt.state_dict(),
+                         "gen": gen.get_state(), "rng": rng.bit_generator.state,
+                         "round": rounds, "elapsed": elapsed, "data": data, **extra})
+
     bar = Progress(h.rounds + h.finetune.updates, "hdrl", enabled=not run.quiet)
     bar.update(start + (state or {}).get("finetune", {}).get("iteration", 0))
     for rnd in range(start, h.rounds):
@@ -238,18 +241,13 @@ def train(cfg: LearnerConfig, run: Run, retask: RetaskNet, resume: bool = True) 
         agent.eval()
         run.checkpoint(agent, retask, row, {"rounds": rnd + 1, "samples": row["samples"]})
         run.log(row)
-        run.save_resume({"agent": agent.state_dict(), "opt": opt.state_dict(),
-                         "gen": gen.get_state(), "rng": rng.bit_generator.state,
-                         "round": rnd + 1, "elapsed": elapsed, "data": data})
+        save(rnd + 1, data)
         bar.update(rnd + 1, f"eval {row['eval_pollen']:.0f} / greedy {row['greedy_pollen']:.0f}")
 
-    def save(extra: dict) -> None:   # the rounds are done: their data is not needed again
-        run.save_resume({"agent": agent.state_dict(), "opt": opt.state_dict(),
-                         "gen": gen.get_state(), "rng": rng.bit_generator.state,
-                         "round": h.rounds, "elapsed": elapsed, "data": None, **extra})
-
+    # after the rounds, their data is not needed again
     for row in finetune(agent, retask, cfg, run, h.rounds * h.rollouts,
-                        (state or {}).get("finetune"), save, device):
+                        (state or {}).get("finetune"), lambda extra: save(h.rounds, None, **extra),
+                        device):
         bar.update(row["round"] + 1,
                    f"eval {row['eval_pollen']:.0f} / greedy {row['greedy_pollen']:.0f}")
     bar.close()

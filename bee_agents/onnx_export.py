@@ -134,10 +134,7 @@ def _encode(enc: nn.Module, o: ObsTensors) -> Encoded:
     d = enc.spatial.pairwise_distance(xy)
     s = _spatial(enc.spatial, xy, valid, d)
     s_bee, s_fl = s[:, 0], s[:, 1:]
-    t_embed = enc.temporal(o.bee[:, Bee.TIME])
-    if enc.remaining is not None:
-        t_embed = t_embed + enc.remaining(o.bee[:, Bee.STEPS_LEFT])
-    h_bee = enc.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + t_embed
+    h_bee = enc.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + enc.time_embedding(o.bee)
     flowers = enc.task_mlp(o.tasks) + s_fl
     h_tasks = enc.pool(flowers, o.task_mask)
     z = enc.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))

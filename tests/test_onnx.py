@@ -225,11 +225,9 @@ def test_entry_points_once_installed(cfg, tmp_path):
         make_policy("pg-onnx", cfg, checkpoint=str(tmp_path / "none.onnx"))
 
 
-@pytest.mark.torch
-def test_a_policy_that_reads_the_steps_remaining_exports_them(tmp_path, one_thread):
-    """`steps_left: true` adds an embedding of STEPS_LEFT to the graph: exported, the policy
-    chooses torch's actions at every step of episodes at two horizons. Without the term in
-    the graph, its z would be that of another state."""
+def _fresh_hdrl(tmp_path, name: str, option: str, seed: int, goal_bias=None):
+    """A fresh tiny hdrl network with `option`, its checkpoint exported: (learner config,
+    torch policy, ONNX policy)."""
     import torch
 
     from bee_agents.acting import LearnedPolicy
@@ -239,14 +237,25 @@ def test_a_policy_that_reads_the_steps_remaining_exports_them(tmp_path, one_thre
     from bee_agents.onnx_export import export
     from bee_retask.net import build as build_retask
 
-    lc = load_learner_config("tiny", ["hdrl.steps_left=true", "hdrl.embed_dim=16",
-                                      "training.save_dtype=float32", "hdrl.heads=2"])
-    torch.manual_seed(6)
+    lc = load_learner_config("tiny", [option, "hdrl.embed_dim=16", "hdrl.heads=2",
+                                      "training.save_dtype=float32"])
+    torch.manual_seed(seed)
     agent, retask = build_agent("hdrl", lc).eval(), build_retask(lc.retask_net).eval()
-    path = save_checkpoint(tmp_path / "left.pt", "hdrl", lc, agent, retask, {})
-    onnx = make_onnx(lc.world, 0, export(path, tmp_path / "left.onnx"), algo="hdrl")
+    if goal_bias is not None:
+        with torch.no_grad():
+            agent.goal_head[-1].bias.copy_(torch.tensor(goal_bias))
+    path = save_checkpoint(tmp_path / f"{name}.pt", "hdrl", lc, agent, retask, {})
+    onnx = make_onnx(lc.world, 0, export(path, tmp_path / f"{name}.onnx"), algo="hdrl")
+    return lc, LearnedPolicy(lc, "hdrl", agent, retask), onnx
+
+
+@pytest.mark.torch
+def test_a_policy_that_reads_the_steps_remaining_exports_them(tmp_path, one_thread):
+    """`steps_left: true` adds an embedding of STEPS_LEFT to the graph: exported, the policy
+    chooses torch's actions at every step of episodes at two horizons. Without the term in
+    the graph, its z would be that of another state."""
+    lc, ref, onnx = _fresh_hdrl(tmp_path, "left", "hdrl.steps_left=true", 6)
     assert onnx.bee_width == len(BEE_FEATURES)
-    ref = LearnedPolicy(lc, "hdrl", agent, retask)
     for T in (lc.world.env.horizon, 2 * lc.world.env.horizon):
         w = lc.world.replace(**{"env.horizon": T})
         world = World(w, [generate(w, s) for s in SEEDS])
@@ -270,25 +279,8 @@ def test_a_split_groom_policy_exports_with_its_own_valid_sets(tmp_path, one_thre
     """`groom_sets: split` changes the masks inside the graph: a fresh hdrl network with it,
     made to groom often, exported, chooses torch's actions at every step (with eq. 14's
     shared sets in the graph its worker could offload where torch's must recharge)."""
-    import torch
-
-    from bee_agents.acting import LearnedPolicy
-    from bee_agents.algos import build_agent
-    from bee_agents.checkpoint import save_checkpoint
-    from bee_agents.config import load_learner_config
-    from bee_agents.onnx_export import export
-    from bee_retask.net import build as build_retask
-
-    lc = load_learner_config("tiny", ["hdrl.groom_sets=split", "hdrl.embed_dim=16",
-                                      "training.save_dtype=float32",
-                                      "hdrl.heads=2"])
-    torch.manual_seed(5)
-    agent, retask = build_agent("hdrl", lc).eval(), build_retask(lc.retask_net).eval()
-    with torch.no_grad():
-        agent.goal_head[-1].bias.copy_(torch.tensor([0.0, 4.0, 4.0, 0.0]))  # groom often
-    path = save_checkpoint(tmp_path / "split.pt", "hdrl", lc, agent, retask, {})
-    onnx = make_onnx(lc.world, 0, export(path, tmp_path / "split.onnx"), algo="hdrl")
-    ref = LearnedPolicy(lc, "hdrl", agent, retask)
+    lc, ref, onnx = _fresh_hdrl(tmp_path, "split", "hdrl.groom_sets=split", 5,
+                                goal_bias=[0.0, 4.0, 4.0, 0.0])   # groom often
     world = World(lc.world, [generate(lc.world, s) for s in SEEDS])
     offloads = 0
     while world.t < world.horizon:
@@ -297,4 +289,3 @@ def test_a_split_groom_policy_exports_with_its_own_valid_sets(tmp_path, one_thre
         offloads += int((want[0] == GROOM_OFFLOAD).sum())
         world.step(*want)
     assert offloads > 0
-
