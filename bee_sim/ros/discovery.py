@@ -56,8 +56,8 @@ def default_transport(env: dict[str, str] | None = None) -> str | None:
 
     Why: under start-up load, Fast DDS 2.14's shared-memory transport can unlink the port a
     starting process listens on; that process then hears nothing, for good, while everyone
-    hears it (an agent with no hello after 60 s). UDP alone never did this here, and it costs
-    the lockstep nothing measurable (docs/ros.md, "Transport").
+    hears it (an agent with no hello after 60 s, or a bee lost mid-episode). UDP alone never
+    did this here and costs the lockstep nothing (docs/ros.md, "Transport").
     """
     env = os.environ if env is None else env
     if env.get(TRANSPORT_VARIABLE) or any(env.get(name) for name in PROFILE_VARIABLES):
