@@ -49,7 +49,6 @@ from .node_util import (
     TEARDOWN_S,
     exit_within,
     forwarded_ros_args,
-    init_ros,
     interrupt_on_sigint_and_sigterm,
     log,
     make_executor,
@@ -335,14 +334,13 @@ def main(argv: list[str] | None = None) -> int:
     warning = discovery.domain_warning()
     if warning:
         log("world", warning)
-    discovery.default_transport()  # first: a profile of our own below is not the user's
     server = args.discovery_server
-    try:  # before init_ros: the participant reads its profile when it is made
+    try:  # before rclpy.init: the participant reads its profile when it is made
         profile = server.host_here() if server is not None else None
     except ValueError as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return 2
-    init_ros(["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     children = Children(env=server.client_env() if server is not None else None)
     node = None
     code = 1
