@@ -90,7 +90,6 @@ def epsilon_at(c: DDQNConfig, step: int, total: int) -> float:
 class Replay:
     """Ring buffer of per-bee transitions (s, g, a, r, s', done)."""
 
-
     def __init__(self, capacity: int, K: int, seed: int):
         self.cap, self.n, self.pos = capacity, 0, 0
         self.rng = np.random.default_rng(seed)
