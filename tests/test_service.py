@@ -163,6 +163,36 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
         stop(proc)
 
 
+@pytest.mark.parametrize("victim, who", [("agent --bee 0", "bee 0's agent"),
+                                         ("retask", "the retask node")])
+def test_a_process_discovery_never_finds_is_started_again(tmp_path, victim, who):
+    """The victim's first process stops before it starts (SIGSTOP, through a `ros2` on PATH
+    that does it once): DDS never matches it, so after --rejoin-after the world stops it and
+    starts it again, and the episode is the in-process one."""
+    shim = tmp_path / "bin" / "ros2"
+    shim.parent.mkdir()
+    shim.write_text(f"""#!/usr/bin/env bash
+# a wrapper of bee_sim.ros.ros2cli (so that one does not hand every command back to it)
+if [[ " $* " == *" {victim} "* && ! -e "$0.stopped" ]]; then
+  touch "$0.stopped"; kill -STOP $$
+fi
+exec {shutil.which("ros2")} "$@"
+""")
+    shim.chmod(0o755)
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env["PATH"] = f"{shim.parent}:{env['PATH']}"
+    result, stderr = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--rejoin-after",
+                               "6", "--no-record", env=env)
+    assert shim.with_suffix(".stopped").exists(), f"the shim never stopped {who}"
+    again = [line.split(" (pid")[0] for line in stderr.splitlines()
+             if "starting it again" in line]
+    # the victim for certain; on a busy machine another may still be unmatched at 6 s too
+    assert f"[world] {who}" in again and len(again) == len(set(again)), stderr[-2000:]
+    expected = in_process("tiny", 3)
+    np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
+    assert result["score"] == expected.score.to_dict()
+
+
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     run = tmp_path / "cut"          # a bag directory

@@ -20,9 +20,11 @@ class Children:
         self.env = env  # None: this process's own
         self.procs: list[subprocess.Popen] = []
         self.agents: dict[int, subprocess.Popen] = {}
+        self._started_as: dict[subprocess.Popen, tuple] = {}  # for `restart`
 
     def spawn(self, executable: str, *args: str, credentials: Credentials | list[Credentials],
-              ros_args: list[str] | None = None, bees: list[int] | None = None) -> None:
+              ros_args: list[str] | None = None,
+              bees: list[int] | None = None) -> subprocess.Popen:
         """`ros2 run bee_sim <executable> <args>`, a process of the run (playing `bees`); its
         credentials reach it through an inherited pipe (`--key-fd`), which no other process
         can read."""
@@ -35,8 +37,27 @@ class Children:
         finally:
             os.close(fd)
         self.procs.append(proc)
+        self._started_as[proc] = (executable, args, credentials, ros_args, bees)
         for bee in bees or ():
             self.agents[bee] = proc
+        return proc
+
+    def restart(self, proc: subprocess.Popen) -> subprocess.Popen:
+        """Stop `proc` and start it again as it was started (its bees, its credentials): for a
+        process that never joined the run. SIGCONT too: a stopped process acts on SIGTERM
+        only once it runs again."""
+        executable, args, credentials, ros_args, bees = self._started_as.pop(proc)
+        self.procs.remove(proc)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            proc.send_signal(signal.SIGCONT)
+            try:
+                proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return self.spawn(executable, *args, credentials=credentials, ros_args=ros_args,
+                          bees=bees)
 
     def exited(self, bee: int) -> bool:
         """Whether the agent process of this bee (started here) has exited: with several bees

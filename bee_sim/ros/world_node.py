@@ -22,6 +22,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -94,14 +95,17 @@ class WorldNode(Node):
                                  Markers(self.publish, self.get_clock()), step_timeout,
                                  self.sign)
         read = action_reader(credentials.run)  # the actions come as bytes (bee_sim.ros.wire)
+        self.action_subs = []
         for i in range(n):
             t = topics.action(i)
-            self.create_subscription(
+            self.action_subs.append(self.create_subscription(
                 t.msg_class(), t.relative, lambda buf, i=i: self.inbox.on_action(i, read(buf)),
                 t.qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
-                    liveliness=self.peers.liveliness[i].on_change))
-        for topic, callback in ((topics.ASSIGNMENTS, self.inbox.on_assignment),
-                                (topics.HELLO, self.inbox.on_hello),
+                    liveliness=self.peers.liveliness[i].on_change)))
+        self.assignments = self.create_subscription(
+            topics.ASSIGNMENTS.msg_class(), topics.ASSIGNMENTS.relative,
+            self.inbox.on_assignment, topics.ASSIGNMENTS.qos)
+        for topic, callback in ((topics.HELLO, self.inbox.on_hello),
                                 (topics.CLAIMS, self.inbox.on_claim)):
             self.create_subscription(topic.msg_class(), topic.relative, callback, topic.qos)
         self.latched: list[tuple[topics.Topic, Any]] = []
@@ -123,14 +127,29 @@ class WorldNode(Node):
             self.publish(topic, msg)
         self.latched.append((topics.ORPHANS, self.lockstep.publish_orphans()))
 
-    def wait_for_peers(self, executor, hint: str, timeout: float) -> None:
+    def wait_for_peers(self, executor, hint: str, timeout: float,
+                       every_second: Callable[[], None] = lambda: None) -> None:
         """Until every agent and the retask node said hello; the scenario and the briefs go
         out again every second meanwhile (not recorded twice), for peers that joined before
-        discovery."""
+        discovery, and `every_second()` runs."""
         def relatch() -> None:
             for topic, msg in self.latched:
                 self.pubs[topic.name].publish(msg)
+            every_second()
         self.peers.wait(executor, timeout, hint, relatch=relatch)
+
+    def unmatched(self) -> tuple[list[int], bool]:
+        """The bees whose agents, and whether the retask node, DDS has not matched to this
+        world's topics: processes discovery has not found (or has lost), as against ones still
+        busy starting."""
+        pubs = self.pubs
+        bees = [i for i in range(self.world.N) if min(
+            self.action_subs[i].get_publisher_count(),
+            pubs[topics.observation(i).name].get_subscription_count(),
+            pubs[topics.brief(i).name].get_subscription_count()) == 0]
+        retask = min(self.assignments.get_publisher_count(),
+                     pubs[topics.CLAIM_WINDOW.name].get_subscription_count()) == 0
+        return bees, retask
 
     @property
     def late(self) -> int:
@@ -206,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="longest wait for the retask node's answer (s)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="longest wait for every agent and the retask node (s)")
+    p.add_argument("--rejoin-after", type=float, default=15.0, metavar="S",
+                   help="start again, once, a process this world started that DDS has not "
+                        "matched to the world after S s (0: never; docs/ros.md, Start-up)")
     p.add_argument("--run", default=None, metavar="ID",
                    help="the run's id (default: a random one); messages of other runs are "
                         "ignored")
@@ -261,6 +283,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     k = bees_per_process(args.bees_per_process, world.N)
     executor = make_executor(node)
     node.announce()
+    retask = None
     if args.no_spawn:
         folder = write_key_files(key_folder(args, keys), keys)
         log("world", f"run {keys.run}: key files in {folder}/ (start each agent with "
@@ -270,7 +293,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
         forward = forwarded_ros_args(ros_args)
         weights = () if args.checkpoint is None else ("--checkpoint",
                                                       str(Path(args.checkpoint).resolve()))
-        children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
+        retask = children.spawn("retask", credentials=keys.for_retask(), ros_args=forward)
         for first in range(0, world.N, k):
             group = list(range(first, min(first + k, world.N)))
             if k == 1:
@@ -287,7 +310,9 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
                  f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
                  f"the retask node")
-    node.wait_for_peers(executor, _no_peers_hint(args), args.startup_timeout)
+    rejoin = _Rejoin(node, children, retask, args.rejoin_after)
+    node.wait_for_peers(executor, _no_peers_hint(args), args.startup_timeout,
+                        every_second=rejoin)
     log("world", "every agent is ready; the episode starts")
     node.peers.start_clock()
     frames = GifRecorder(args.render) if args.render else None
@@ -312,6 +337,48 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
         result["wall_s"] = wall
         Path(args.summary_json).write_text(json.dumps(result))
     return result
+
+
+class _Rejoin:
+    """Start again, once each, the processes of the run that DDS discovery has missed.
+
+    On a busy host discovery between two participants sometimes never completes: the agent
+    runs, the retask node has matched it, but the world and it never match (docs/ros.md, "An
+    open flake"). A process still unmatched `after` seconds from the start is stopped and
+    started again with the same bees and credentials: a new participant, found afresh. The
+    episode has not started, so the run is the one it would have been. A process that is
+    matched but slow (loading torch) is left alone."""
+
+    def __init__(self, node: WorldNode, children: Children, retask, after: float):
+        self.node, self.children, self.retask, self.after = node, children, retask, after
+        self.started = time.monotonic()
+        self.again: set = set()  # the processes started a second time
+
+    def __call__(self) -> None:
+        waited = time.monotonic() - self.started
+        if self.after <= 0 or waited < self.after:
+            return
+        bees, retask = self.node.unmatched()
+        peers = self.node.peers
+        if len(bees) == peers.n_bees and retask:
+            return  # nobody matched: discovery missed this world, which no restart mends
+        missed: dict = {}
+        for b in bees:
+            if b in self.children.agents and b not in peers.hello_agents:
+                missed.setdefault(self.children.agents[b], []).append(b)
+        if retask and not peers.hello_retask and self.retask is not None:
+            missed[self.retask] = []
+        for proc, its_bees in missed.items():
+            if proc in self.again:
+                continue
+            who = ("the retask node" if not its_bees else f"bee {its_bees[0]}'s agent"
+                   if len(its_bees) == 1 else f"the agent process of bees {its_bees}")
+            log("world", f"{who} (pid {proc.pid}) is still unmatched after {waited:.0f} s: "
+                         f"starting it again")
+            new = self.children.restart(proc)
+            self.again.add(new)
+            if proc is self.retask:
+                self.retask = new
 
 
 def key_folder(args: argparse.Namespace, keys: RunKeys) -> Path:
