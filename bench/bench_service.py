@@ -43,10 +43,10 @@ in < 3 s and deciding in <= 1 ms p99; and --rate 50 with learned agents over 2,0
 (issue 11) and its agents run a policy: the ping-pong does neither, so the ratios include
 that cost.
 
-Both use Fast DDS shared memory on one host. Anything that deletes /dev/shm/fastrtps_* files
-by pattern while the bench runs breaks its live runs, which then time out with "no hello from
-agents" (the tests never do: those that kill processes run over UDPv4 only, which leaves no
-such files). To be safe from other tools that do, run the bench in a private /dev/shm:
+Both run over the service's transport: UDP only, unless FASTDDS_BUILTIN_TRANSPORTS or a Fast
+DDS profile says otherwise (bee_sim.ros.discovery.default_transport; docs/ros.md, "Transport").
+With shared memory chosen, anything that deletes /dev/shm/fastrtps_* files by pattern while the
+bench runs breaks its live runs; run it in a private /dev/shm then:
 `unshare -m sh -c 'mount --make-rprivate /; mount -t tmpfs tmpfs /dev/shm; python bench/...'`.
 """
 
@@ -74,6 +74,7 @@ from rclpy.experimental import EventsExecutor
 from bee_interfaces.msg import BeeAction, BeeObservation
 from bee_sim.config import load_config
 from bee_sim.core import BeeFeature, FlowerFeature, n_actions
+from bee_sim.ros.discovery import default_transport
 from bee_sim.ros.topics import LOCKSTEP
 
 N_PEERS = 10
@@ -475,6 +476,7 @@ def main() -> None:
     if args.role == "hub":
         sys.exit(run_hub(args.steps, args.out))
 
+    default_transport()  # the service's own choice, for the ping-pong as well
     cfg = load_config(None)
     if cfg.env.bees != N_PEERS:
         sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")
@@ -491,7 +493,7 @@ def main() -> None:
                     "machine": platform.machine(), "kernel": platform.release(),
                     "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
                     "fastdds_builtin_transports": os.environ.get("FASTDDS_BUILTIN_TRANSPORTS",
-                                                                 "default (SHM + UDPv4)"),
+                                                                 "(set by a profile)"),
                     "load_avg_1min_at_start": round(os.getloadavg()[0], 2)}
     for policy in ("greedy", "hdrl"):  # an agent's start-up and decisions, alone
         result.update(decide(policy, "learned" if policy == "hdrl" else "greedy"))

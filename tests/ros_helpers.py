@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -21,9 +22,11 @@ def ros_env(**extra: str) -> dict[str, str]:
     and up) in Linux's ephemeral range (32768-60999), where any socket on the machine may hold
     one first (the ROS 2 docs, "The ROS_DOMAIN_ID").
 
-    Tests that kill processes pass FASTDDS_BUILTIN_TRANSPORTS=UDPv4: a process killed with
-    SIGKILL then leaves no Fast DDS files in /dev/shm, so there is nothing to clean up (and
-    deleting shared-memory files by pattern would break other live runs on this machine).
+    The service's processes talk over UDP alone unless told otherwise
+    (bee_sim.ros.discovery.default_transport), so a process killed with SIGKILL leaves no Fast
+    DDS files in /dev/shm and there is nothing to clean up (deleting shared-memory files by
+    pattern would break other live runs on this machine). Tests that kill processes still
+    say FASTDDS_BUILTIN_TRANSPORTS=UDPv4 themselves: they depend on it.
     """
     domain = 1 + (os.getpid() * 7 + next(_ids)) % 101
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", **extra)
@@ -55,6 +58,15 @@ def cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return ""
+
+
+def shm_ports(pid: int) -> list[str]:
+    """The Fast DDS shared-memory ports a process has mapped (none over UDP alone)."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return []
+    return sorted(set(re.findall(r"fastrtps_port\d+", maps)))
 
 
 def alive(pid: int) -> bool:

@@ -1,5 +1,6 @@
-"""A world that hosts its run's discovery server, and the clients that find it (docs/ros.md,
-"Discovery")."""
+"""How the run's processes find each other: over UDP unless told otherwise (docs/ros.md,
+"Transport"), and a world that hosts its run's discovery server with the clients that find it
+(docs/ros.md, "Discovery")."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from ros_helpers import ros_env, stop, world_cmd
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from bee_sim.ros.discovery import DiscoveryServer, domain_warning
+from bee_sim.ros.discovery import DiscoveryServer, default_transport, domain_warning
 
 
 def _port(env: dict[str, str]) -> int:
@@ -24,6 +25,17 @@ def _port(env: dict[str, str]) -> int:
 
 
 # ---------------------------------------------------------------------- the pieces
+
+def test_the_transport_is_udp_unless_one_was_chosen():
+    env = {"PATH": "/bin"}
+    assert default_transport(env) == "UDPv4"
+    assert env == {"PATH": "/bin", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    for chosen in ({"FASTDDS_BUILTIN_TRANSPORTS": "SHM"},
+                   {"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"},
+                   {"FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"}):
+        env = dict(chosen)
+        assert default_transport(env) is None and env == chosen, chosen
+
 
 def test_the_server_address_parses_or_says_what_is_wrong():
     assert DiscoveryServer.parse("11811") == DiscoveryServer("127.0.0.1", 11811)

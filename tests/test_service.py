@@ -19,6 +19,7 @@ from ros_helpers import (
     cmdline,
     ros_env,
     run_world,
+    shm_ports,
     stop,
     wait_for_line,
     world_cmd,
@@ -85,6 +86,9 @@ def test_several_bees_per_process_play_the_in_process_episode(tmp_path):
         agents = sorted(cmdline(p).split("--bees ")[1].split()[0]
                         for p in children_of(proc.pid) if "/agents --bees" in cmdline(p))
         assert agents == ["0-2", "3-3"], agents
+        mapped = {pid: ports for pid in (proc.pid, *children_of(proc.pid))
+                  if (ports := shm_ports(pid))}
+        assert not mapped, f"the run's processes use shared memory, not UDP alone: {mapped}"
         assert proc.wait(timeout=120) == 0
     finally:
         stop(proc)

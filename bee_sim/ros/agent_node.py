@@ -23,7 +23,6 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -52,6 +51,7 @@ from .convert import (
 from .node_util import (
     PeerLiveliness,
     follow_world,
+    init_ros,
     log,
     parameter_overrides,
     run_main,
@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         except CredentialsError as exc:
             print(f"agent: error: {exc}", file=sys.stderr)
             return 2
-        rclpy.init(args=["agent", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
+        init_ros(["agent", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
         try:
             for name, value in parameter_overrides("agent", PARAMETERS).items():
                 setattr(args, name, value)
@@ -391,7 +391,7 @@ def main_many(argv: list[str] | None = None) -> int:
             print(f"agents: error: the credentials are for bees {sorted(creds)}, not "
                   f"{sorted(bees)}", file=sys.stderr)
             return 2
-        rclpy.init(args=["agents", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
+        init_ros(["agents", *ros_args], signal_handler_options=SignalHandlerOptions.ALL)
         nodes = [AgentNode(b, creds[b], args.policy, args.checkpoint) for b in bees]
         return _play(nodes, f"bees {args.bees}", args)
 

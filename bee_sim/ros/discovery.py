@@ -1,5 +1,6 @@
-"""How the run's processes find each other: a world that hosts its run's Fast DDS discovery
-server (`world --discovery-server`), and a warning for a domain whose ports are not safe.
+"""How the run's processes find each other: over UDP unless told otherwise, a world that hosts
+its run's Fast DDS discovery server (`world --discovery-server`), and a warning for a domain
+whose ports are not safe.
 
 Why: with ROS 2's default discovery every participant announces itself, and every one of its
 endpoints, to every other participant: the metatraffic grows with the square of the processes.
@@ -25,6 +26,7 @@ from pathlib import Path
 SERVER_PREFIX = "44.53.00.5f.45.50.52.4f.53.49.4d.41"
 DEFAULT_PORT = 11811  # Fast DDS's default discovery server port
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+TRANSPORT_VARIABLE = "FASTDDS_BUILTIN_TRANSPORTS"
 FAST_DDS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 SAFE_DOMAINS = 101  # 7400 + 250 x domain and up stays below Linux's ephemeral ports (32768)
 
@@ -45,6 +47,24 @@ _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </participant>
 </profiles>
 """
+
+
+def default_transport(env: dict[str, str] | None = None) -> str | None:
+    """UDP only (`FASTDDS_BUILTIN_TRANSPORTS=UDPv4`) for this process, and so for the processes
+    it starts, unless a transport or a Fast DDS profile was chosen. Call it before rclpy.init.
+    Returns what it set, or None when it left the choice alone.
+
+    Why: under start-up load, Fast DDS 2.14's shared-memory transport can unlink the port a
+    starting process listens on; that process then hears nothing, for good, while everyone
+    hears it (an agent with no hello after 60 s). Loops of a 10-agent world at 2 to 4 times
+    the test suite's load failed 6 of 185 runs over shared memory and 0 of 207 over UDP alone,
+    which costs the lockstep nothing measurable (docs/ros.md, "Transport").
+    """
+    env = os.environ if env is None else env
+    if env.get(TRANSPORT_VARIABLE) or any(env.get(name) for name in PROFILE_VARIABLES):
+        return None
+    env[TRANSPORT_VARIABLE] = "UDPv4"
+    return "UDPv4"
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,15 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 
+from .discovery import default_transport
+
 TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
+
+
+def init_ros(args: list[str] | None = None, **kwargs) -> None:
+    """rclpy.init over the service's transport: UDP unless the user chose (default_transport)."""
+    default_transport()
+    rclpy.init(args=args, **kwargs)
 
 
 def make_executor(*nodes):

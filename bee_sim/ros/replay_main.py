@@ -41,6 +41,7 @@ from bee_sim.core.claims import winners_by_slot
 from bee_sim.render import GifRecorder
 
 from . import topics as contract
+from .node_util import init_ros
 from .recording import Recording, RecordingError, contract_topic, qos_from_yaml, read_recording
 
 
@@ -266,7 +267,7 @@ def play(rec: Recording, rate: float, topics: Sequence[str] | None, loop: bool,
     names = [t for t in names if rec.topics[t].count]
     if not names:
         raise ReplayError(f"{rec.path}: no messages to play")
-    rclpy.init()
+    init_ros()
     node = None
     try:
         node = rclpy.create_node("bee_sim_replay")

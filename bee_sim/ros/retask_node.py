@@ -20,7 +20,6 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
@@ -36,7 +35,7 @@ from .auth import (
     load_credentials,
 )
 from .convert import scenario_from_msg
-from .node_util import PeerLiveliness, follow_world, run_main, split_ros_args
+from .node_util import PeerLiveliness, follow_world, init_ros, run_main, split_ros_args
 from .validation import Gate, Rejections, check_claim
 
 CLAIM_STEPS_AHEAD = 2  # claims are kept for the open step and the next ones, no further
@@ -208,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         except CredentialsError as exc:
             print(f"retask: error: {exc}", file=sys.stderr)
             return 2
-        rclpy.init(args=["retask", *ros_args])
+        init_ros(["retask", *ros_args])
         node = RetaskNode(creds, args.claim_timeout)
 
         def world_gone() -> bool:

@@ -50,6 +50,7 @@ from .node_util import (
     TEARDOWN_S,
     exit_within,
     forwarded_ros_args,
+    init_ros,
     interrupt_on_sigint_and_sigterm,
     log,
     make_executor,
@@ -343,8 +344,8 @@ class _Rejoin:
     """Start again, once each, the processes of the run that DDS discovery has missed.
 
     On a busy host discovery between two participants sometimes never completes: the agent
-    runs, the retask node has matched it, but the world and it never match (docs/ros.md, "An
-    open flake"). A process still unmatched `after` seconds from the start is stopped and
+    runs, the retask node has matched it, but the world and it never match (docs/ros.md,
+    "Transport"). A process still unmatched `after` seconds from the start is stopped and
     started again with the same bees and credentials: a new participant, found afresh. The
     episode has not started, so the run is the one it would have been. A process that is
     matched but slow (loading torch) is left alone."""
@@ -401,13 +402,14 @@ def main(argv: list[str] | None = None) -> int:
     warning = discovery.domain_warning()
     if warning:
         log("world", warning)
+    discovery.default_transport()  # first: a profile of our own below is not the user's
     server = args.discovery_server
-    try:  # before rclpy.init: the participant reads its profile when it is made
+    try:  # before init_ros: the participant reads its profile when it is made
         profile = server.host_here() if server is not None else None
     except ValueError as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return 2
-    rclpy.init(args=["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    init_ros(["world", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     children = Children(env=server.client_env() if server is not None else None)
     node = None
     code = 1
