@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import json
 import os
@@ -13,6 +14,29 @@ import time
 from pathlib import Path
 
 _ids = itertools.count()
+_held: list = []  # the lock files of this process's last few domains
+HELD_DOMAINS = 4  # a test uses one or two; the ones before it are done with
+
+
+def _reserve_domain() -> int:
+    """A domain in 1-101 that no other process running these tests holds: each domain has a
+    lock file (flock), taken in an order that starts from this process's pid and held while
+    this process may still use it. Test runs side by side then never share a domain: drawn
+    from the pid alone, each pick would match each other run's current one once in 101."""
+    start = os.getpid() * 7 + next(_ids)
+    for k in range(101):
+        domain = 1 + (start + k) % 101
+        lock = open(f"/tmp/bee_sim_test_domain_{domain}.lock", "a")  # noqa: SIM115
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        _held.append(lock)
+        if len(_held) > HELD_DOMAINS:
+            _held.pop(0).close()
+        return domain
+    raise RuntimeError("every ROS domain 1-101 is held by other test runs on this machine")
 
 
 def ros_env(**extra: str) -> dict[str, str]:
@@ -28,8 +52,8 @@ def ros_env(**extra: str) -> dict[str, str]:
     pattern would break other live runs on this machine). Tests that kill processes still
     say FASTDDS_BUILTIN_TRANSPORTS=UDPv4 themselves: they depend on it.
     """
-    domain = 1 + (os.getpid() * 7 + next(_ids)) % 101
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1", **extra)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(_reserve_domain()), PYTHONUNBUFFERED="1",
+               **extra)
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
