@@ -57,7 +57,7 @@ def default_transport(env: dict[str, str] | None = None) -> str | None:
     Why: under start-up load, Fast DDS 2.14's shared-memory transport can unlink the port a
     starting process listens on; that process then hears nothing, for good, while everyone
     hears it (an agent with no hello after 60 s). Loops of a 10-agent world at 2 to 4 times
-    the test suite's load failed 6 of 185 runs over shared memory and 0 of 207 over UDP alone,
+    the test suite's load failed 6 of 185 runs over shared memory and 0 of 307 over UDP alone,
     which costs the lockstep nothing measurable (docs/ros.md, "Transport").
     """
     env = os.environ if env is None else env
