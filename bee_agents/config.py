@@ -65,6 +65,7 @@ class AgentConfig:
     resource_goal_mask: bool = spec()
     groom_sets: str = spec(choices=("shared", "split"))   # eq. 14 as written, or one action each
     steps_left: bool = spec()   # the encoder also sees the steps remaining (not only t / T)
+    bee_freqs: int = spec(0, 32)  # sin / cos of the load and energy shares at 2^k pi, k < this
     distance_shaping: bool = spec()
 
     def check(self, source: str) -> None:

@@ -90,6 +90,12 @@ def off_diagonal(n: int, device: torch.device) -> torch.Tensor:
     return ~torch.eye(n, dtype=torch.bool, device=device)
 
 
+@constant
+def share_frequencies(n: int, device: torch.device) -> torch.Tensor:
+    """pi * 2^k, k < n: the frequencies of `bee_freqs` for a share in [0, 1]."""
+    return math.pi * 2.0 ** torch.arange(n, dtype=torch.float32, device=device)
+
+
 def mlp(n_in: int, n_hidden: int, n_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, n_hidden), nn.ReLU(), nn.Linear(n_hidden, n_out))
 
@@ -229,10 +235,22 @@ class TaskAwareEncoder(nn.Module):
         # `steps_left`: the steps remaining, embedded as t is (their share of
         # env.steps_left_scale steps, times time_scale)
         self.remaining = TemporalEncoder(d, enc.time_scale) if enc.steps_left else None
-        self.bee_mlp = mlp(len(BEE_IN), d, d)
+        # `bee_freqs`: x_bee with sinusoids of the load and energy shares, so that a sharp
+        # rule on either (offload at 0.8) is one the MLP can fit (Fourier features)
+        self.bee_freqs = enc.bee_freqs   # not a buffer: checkpoints from before it load as they are
+        self.bee_mlp = mlp(len(BEE_IN) + 4 * enc.bee_freqs, d, d)
         self.task_mlp = mlp(len(Fl), d, d)  # [x_flower(6); u_j; w_j; h_j]
         self.pool = AttentionPool(d, heads, enc.query_dim)
         self.z_mlp = mlp(2 * d, d, d)
+
+    def bee_input(self, bee: torch.Tensor) -> torch.Tensor:
+        """MLP_bee's input: x_bee, and with `bee_freqs` its load and energy as sinusoids."""
+        x = bee[:, BEE_IDX]
+        if not self.bee_freqs:
+            return x
+        omega = share_frequencies(self.bee_freqs, bee.device)
+        arg = (bee[:, [Bee.LOAD, Bee.ENERGY]][..., None] * omega).flatten(-2)
+        return torch.cat([x, arg.sin(), arg.cos()], dim=-1)
 
     def time_embedding(self, bee: torch.Tensor) -> torch.Tensor:
         """t_embed of t / T, plus that of the steps remaining with `steps_left`."""
@@ -252,7 +270,7 @@ class TaskAwareEncoder(nn.Module):
         d = self.spatial.pairwise_distance(xy)                          # (A, 1 + K, 1 + K)
         s = self.spatial(xy, valid, d)
         s_bee, s_fl = s[:, 0], s[:, 1:]
-        h_bee = self.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + self.time_embedding(o.bee)
+        h_bee = self.bee_mlp(self.bee_input(o.bee)) + s_bee + self.time_embedding(o.bee)
         flowers = self.task_mlp(o.tasks) + s_fl
         h_tasks = self.pool(flowers, o.task_mask)
         z = self.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))

@@ -78,7 +78,7 @@ from bee_sim.schema import to_tree
 
 from .config import ALGOS
 from .ddqn import DDQNAgent
-from .encoders import BEE_IDX, BEE_XY, FL_XY, Encoded, ObsTensors
+from .encoders import BEE_XY, FL_XY, Encoded, ObsTensors
 from .hierarchy import (
     GOAL_NOTHING,
     GOAL_OFFLOAD,
@@ -134,7 +134,7 @@ def _encode(enc: nn.Module, o: ObsTensors) -> Encoded:
     d = enc.spatial.pairwise_distance(xy)
     s = _spatial(enc.spatial, xy, valid, d)
     s_bee, s_fl = s[:, 0], s[:, 1:]
-    h_bee = enc.bee_mlp(o.bee[:, BEE_IDX]) + s_bee + enc.time_embedding(o.bee)
+    h_bee = enc.bee_mlp(enc.bee_input(o.bee)) + s_bee + enc.time_embedding(o.bee)
     flowers = enc.task_mlp(o.tasks) + s_fl
     h_tasks = enc.pool(flowers, o.task_mask)
     z = enc.z_mlp(torch.cat([h_bee, h_tasks], dim=-1))

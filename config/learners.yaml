@@ -22,6 +22,7 @@ ddqn:                      # Table 4; the rest are our choices (docs/learners.md
   resource_goal_mask: true # no GROOM_OFFLOAD on an empty load, no GROOM_RECHARGE at full energy
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
+  bee_freqs: 0             # >0: MLP_bee also sees sin / cos of the load and energy shares at 2^k pi, k < bee_freqs (0: Table 3's x_bee alone)
   distance_shaping: true   # Delta Q_j of sec. 4.6
   pos_freqs: 8             # omega_k = 2^k, k < pos_freqs (eq. 13; d/8 = 8 at d = 64)
   query_dim: 32            # the learnable attention-pool query q (sec. 4.3)
@@ -42,6 +43,7 @@ pg:                        # Table 4; the rest are our choices (docs/learners.md
   resource_goal_mask: true # the resource-aware goal mask m_t of sec. 4.7
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
+  bee_freqs: 0             # >0: MLP_bee also sees sin / cos of the load and energy shares at 2^k pi, k < bee_freqs (0: Table 3's x_bee alone)
   distance_shaping: false  # the Delta Q_j term is DDQN's (sec. 4.6)
   retask_coef: 1.0         # weight of the joint retask term of eq. 18 (0 keeps the net frozen)
   act: sample              # a trained PG acts by sampling its two distributions (the policy REINFORCE optimised) or by their modes
@@ -68,6 +70,7 @@ hdrl:                      # the default learned policy: PG's network taught by 
   resource_goal_mask: true
   groom_sets: shared       # eq. 14 as written: both groom goals allow offload and recharge; split: GROOM_OFFLOAD -> offload, GROOM_RECHARGE -> recharge
   steps_left: false        # true: the encoder also embeds the steps remaining (env.steps_left_scale), not only t / T
+  bee_freqs: 0             # >0: MLP_bee also sees sin / cos of the load and energy shares at 2^k pi, k < bee_freqs (0: Table 3's x_bee alone)
   distance_shaping: false
   pos_freqs: 8
   query_dim: 32

@@ -121,3 +121,23 @@ def test_the_steps_remaining_reach_the_embedding_only_when_asked(steps_left):
     with torch.no_grad():
         moved = (enc(o).z - enc(other).z).abs().amax()
     assert (moved > 1e-4) == steps_left
+
+
+@pytest.mark.parametrize("freqs", [0, 8])
+def test_bee_freqs_resolve_a_load_a_step_apart_only_when_asked(freqs):
+    """`bee_freqs: 0` is Table 3's x_bee as it is. With 8, loads of 0.795 and 0.800 (one side
+    and the other of a rule such as greedy's offload at 0.8) differ by more than 1 in MLP_bee's
+    input, not by the 0.005 of the raw share, and the energy share is resolved alike."""
+    c = load_learner_config("tiny", ["pg.embed_dim=16", f"pg.bee_freqs={freqs}"])
+    enc = encoder(c)
+    bee = torch.zeros(3, len(Bee))
+    bee[:, Bee.LOAD] = torch.tensor([0.795, 0.800, 0.800])
+    bee[:, Bee.ENERGY] = torch.tensor([0.5, 0.5, 0.505])
+    x = enc.bee_input(bee)
+    assert x.shape == (3, 5 + 4 * freqs)
+    assert torch.equal(x[:, :5], bee[:, [Bee.X, Bee.Y, Bee.LOAD, Bee.TERMINATED, Bee.ENERGY]])
+    load_apart, energy_apart = (x[1] - x[0]).norm(), (x[2] - x[1]).norm()
+    if freqs:
+        assert load_apart > 1.0 and energy_apart > 1.0
+    else:
+        assert load_apart == pytest.approx(0.005) and energy_apart == pytest.approx(0.005)

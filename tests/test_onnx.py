@@ -265,6 +265,18 @@ def test_a_policy_that_reads_the_steps_remaining_exports_them(tmp_path, one_thre
             world.step(*want)
 
 
+@pytest.mark.torch
+def test_a_policy_with_bee_freqs_exports_them(tmp_path, one_thread):
+    """`bee_freqs` widens MLP_bee's input with sinusoids of the load and energy: exported,
+    the policy chooses torch's actions at every step of an episode."""
+    lc, ref, onnx = _fresh_hdrl(tmp_path, "freqs", "hdrl.bee_freqs=8", 7)
+    world = World(lc.world, [generate(lc.world, s) for s in SEEDS])
+    while world.t < world.horizon:
+        want = ref.act(world.obs)
+        _same(onnx.act(world.obs), want, lc.world.retask.adopt_threshold, f"t={world.t}")
+        world.step(*want)
+
+
 def test_an_onnx_file_from_before_steps_left_acts_on_todays_observation(cfg):
     """The shipped graphs take 6 bee features; today's observation has 7."""
     policy = make_onnx(cfg, 0, "checkpoints/hdrl.onnx", algo="hdrl")
