@@ -331,6 +331,33 @@ def test_the_readme_path_source_install_setup_bash_alone_runs_and_records(tmp_pa
     assert read_recording(bag).summary().complete
 
 
+def test_ctrl_c_inside_a_held_block_waits_for_its_end():
+    """A step is applied and its record sent whole: Ctrl-C or SIGTERM inside
+    `held_interrupts()` is raised when the block ends, never between its lines (a step
+    record once went missing from the recording of an interrupted run). Outside a block
+    either signal interrupts at once."""
+    code = ("import os, signal, sys, time; from bee_sim.ros.node_util import "
+            "held_interrupts, interrupt_on_sigint_and_sigterm as take\n"
+            "take(); done = []\n"
+            "for sig in (signal.SIGINT, signal.SIGTERM):\n"
+            "    try:\n"
+            "        with held_interrupts():\n"
+            "            with held_interrupts():\n"
+            "                os.kill(os.getpid(), sig); time.sleep(0.05); done.append('inner')\n"
+            "            time.sleep(0.05); done.append('outer')\n"
+            "        done.append('after')\n"
+            "    except KeyboardInterrupt:\n"
+            "        done.append('interrupted')\n"
+            "try:\n"
+            "    os.kill(os.getpid(), signal.SIGINT); time.sleep(0.5); done.append('unheld')\n"
+            "except KeyboardInterrupt:\n"
+            "    done.append('at once')\n"
+            "print(' '.join(done))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=30, check=False)
+    assert out.stdout.split() == ["inner", "outer", "interrupted"] * 2 + ["at", "once"], out
+
+
 def test_a_hung_teardown_does_not_keep_a_finished_process_alive():
     """Fast DDS can deadlock tearing a participant down (eProsima/Fast-DDS#6502); a finished
     process arms exit_within first, so it leaves with its own exit code anyway."""

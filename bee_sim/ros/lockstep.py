@@ -27,14 +27,15 @@ from typing import Any
 import numpy as np
 
 from bee_interfaces.msg import BeeObservation, FailureEvent, StepRecord
-from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World
+from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World, play
 from bee_sim.core.claims import adoptions
+from bee_sim.policies import make_policy
 
 from . import topics
 from .auth import Signer
 from .convert import ObservationsOut, orphan_list_msg
 from .markers import Markers
-from .node_util import log, spin_until
+from .node_util import held_interrupts, log, spin_until
 from .peers import Peers
 from .settlement import ClaimSettlement
 from .validation import Inbox
@@ -59,6 +60,14 @@ class Lockstep:
         self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.unsent: StepRecord | None = None  # the last step's record, out with the next step
         self.step_seconds: list[float] = []  # observations out to step applied, per step
+
+    def rehearse(self) -> None:
+        """Play a copy of the scenario to its end in process, greedy acting, before the
+        episode. A process loads the core's compiled kernels on its world's first step (about
+        10 ms) and on its first failure with orphans (about 4 ms); rehearsed, that is start-up
+        time, while the agents start, and not the time of the episode's first steps."""
+        w = self.world
+        play(World(w.cfg, w.scenarios), make_policy("greedy", w.cfg))
 
     def run(self, executor, rate: float | None, progress: bool,
             frame_hook: Callable[[World], None] | None = None) -> None:
@@ -149,31 +158,33 @@ class Lockstep:
     def apply_step(self, executor, acts: np.ndarray, claimers: list[int]) -> StepResult:
         """Apply the actions through the core, with the settled claims if bees claimed."""
         w, t = self.world, self.inbox.step
-        self.applied.append(acts[0].tolist())
         pending = w.begin_step(acts)
         winners = None
         if claimers and w.obs.orphan_mask.any():
             winners = self.settlement.settle(executor, t, claimers)
         assigned = [] if winners is None else adoptions(w.obs.orphan_ids[0], winners[0])
         owner_before = w.owner[0].copy()
-        res = w.end_step(pending, winners=winners)
-        self.adopted += [(t, int(w.owner[0, j]), int(j))
-                         for j in np.flatnonzero(w.owner[0] != owner_before)]
-        self.unsent = StepRecord(
-            step=t, actions=acts[0].tolist(), acted=res.acted[0].tolist(),
-            adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
-            rewards=res.reward[0].tolist())
-        for i in np.flatnonzero(res.failed[0]):
-            self.announce_failure(int(i))
+        with held_interrupts():  # a step applied has its record, and its failures go out
+            res = w.end_step(pending, winners=winners)
+            self.applied.append(acts[0].tolist())
+            self.adopted += [(t, int(w.owner[0, j]), int(j))
+                             for j in np.flatnonzero(w.owner[0] != owner_before)]
+            self.unsent = StepRecord(
+                step=t, actions=acts[0].tolist(), acted=res.acted[0].tolist(),
+                adopted_flowers=[f for f, _ in assigned], adopted_bees=[b for _, b in assigned],
+                rewards=res.reward[0].tolist())
+            for i in np.flatnonzero(res.failed[0]):
+                self.announce_failure(int(i))
         return res
 
     def send_record(self) -> None:
         """The last applied step's StepRecord. It goes out after the next step's observations
         (or after the last step), so signing and sending it is off the step's critical path;
         nothing the bees do waits for it."""
-        if self.unsent is not None:
-            record, self.unsent = self.unsent, None
-            self.publish(topics.STEPS, self.signer.run(record))
+        with held_interrupts():  # taken from `unsent` is sent and recorded
+            if self.unsent is not None:
+                record, self.unsent = self.unsent, None
+                self.publish(topics.STEPS, self.signer.run(record))
 
     def after_step(self, res: StepResult, progress: bool) -> None:
         """Fail the bees whose agents went silent; markers; progress."""

@@ -71,16 +71,43 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
 
 
+class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts():`
+    """A block that Ctrl-C or SIGTERM does not cut in two: one that arrives inside it is
+    raised when the block is done. So a step is applied and its record kept whole, and a
+    message that went out is in the recording (a KeyboardInterrupt may otherwise land
+    between any two bytecodes). Only where `interrupt_on_sigint_and_sigterm` took the
+    signals (the world); blocks nest. A class, not a generator: the world enters one for
+    every message it sends (0.3 us, not 1.2)."""
+    depth = 0
+    pending = False
+
+    def __enter__(self) -> None:
+        held_interrupts.depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        held_interrupts.depth -= 1
+        if not held_interrupts.depth and held_interrupts.pending:
+            held_interrupts.pending = False
+            raise KeyboardInterrupt
+
+    @staticmethod
+    def handler(signum, frame) -> None:
+        """Ctrl-C and SIGTERM: KeyboardInterrupt now, or at the end of the held block."""
+        if held_interrupts.depth:
+            held_interrupts.pending = True
+            return
+        raise KeyboardInterrupt
+
+
 def interrupt_on_sigint_and_sigterm() -> None:
     """Let SIGTERM end a process the way Ctrl-C does (KeyboardInterrupt, then cleanup), and
     Ctrl-C (SIGINT) end it even when it was started with SIGINT ignored: Python leaves an
     inherited SIG_IGN alone, and a script's background job (`world &`, `nohup`) inherits one,
     so such a world would ignore SIGINT and play on. rclpy's own handlers take SIGINT
-    whatever was inherited; the world sets rclpy's aside and takes it the same way."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    whatever was inherited; the world sets rclpy's aside and takes it the same way.
+    Inside `held_interrupts()` either signal waits for the block's end."""
+    signal.signal(signal.SIGTERM, held_interrupts.handler)
+    signal.signal(signal.SIGINT, held_interrupts.handler)
 
 
 def run_main(body: Callable[[], int]) -> int:

@@ -50,6 +50,7 @@ from .node_util import (
     TEARDOWN_S,
     exit_within,
     forwarded_ros_args,
+    held_interrupts,
     init_ros,
     interrupt_on_sigint_and_sigterm,
     log,
@@ -112,9 +113,10 @@ class WorldNode(Node):
         self.latched: list[tuple[topics.Topic, Any]] = []
 
     def publish(self, topic: topics.Topic, msg: Any) -> None:
-        """Publish on one of the world's topics, and record it."""
-        self.pubs[topic.name].publish(msg)
-        self.record(topic.name, msg)
+        """Publish on one of the world's topics, and record it (both, or neither)."""
+        with held_interrupts():
+            self.pubs[topic.name].publish(msg)
+            self.record(topic.name, msg)
 
     def announce(self) -> None:
         """The latched scenario (for the retask node and recorders), each agent's brief, and the
@@ -311,6 +313,7 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     log("world", f"run {keys.run}, seed {args.seed}: {world.N} bees, {world.M} flowers, "
                  f"T={world.horizon}, policy {args.policy}; waiting for {world.N} agents and "
                  f"the retask node")
+    node.lockstep.rehearse()
     rejoin = _Rejoin(node, children, retask, args.rejoin_after)
     node.wait_for_peers(executor, _no_peers_hint(args), args.startup_timeout,
                         every_second=rejoin)
