@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from bee_interfaces.msg import BeeObservation, FailureEvent, StepRecord
-from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World, play
+from bee_sim.core import CAUSES, DO_NOTHING, StepResult, World
 from bee_sim.core.claims import adoptions
 from bee_sim.policies import make_policy
 
@@ -62,12 +62,17 @@ class Lockstep:
         self.step_seconds: list[float] = []  # observations out to step applied, per step
 
     def rehearse(self) -> None:
-        """Play a copy of the scenario to its end in process, greedy acting, before the
-        episode. A process loads the core's compiled kernels on its world's first step (about
-        10 ms) and on its first failure with orphans (about 4 ms); rehearsed, that is start-up
-        time, while the agents start, and not the time of the episode's first steps."""
+        """Play a copy of the scenario in process, greedy acting, through its first adoption,
+        before the episode. A process loads the core's compiled kernels on its world's first
+        step (about 10 ms) and on its first failure with orphans (about 4 ms); rehearsed,
+        that is start-up time, while the agents start, not the time of the episode's first
+        steps. It steps as `apply_step` does (begin, then end), since `World.step` takes
+        another path while no orphan is listed."""
         w = self.world
-        play(World(w.cfg, w.scenarios), make_policy("greedy", w.cfg))
+        copy, greedy = World(w.cfg, w.scenarios), make_policy("greedy", w.cfg)
+        while not copy.ended.all() and not copy.stats["orphans_adopted"].any():
+            actions, claims = greedy.act(copy.obs)
+            copy.end_step(copy.begin_step(actions), claims)
 
     def run(self, executor, rate: float | None, progress: bool,
             frame_hook: Callable[[World], None] | None = None) -> None:
