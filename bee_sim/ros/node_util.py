@@ -77,7 +77,7 @@ class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts
     message that went out is in the recording (a KeyboardInterrupt may otherwise land
     between any two bytecodes). Only where `interrupt_on_sigint_and_sigterm` took the
     signals (the world); blocks nest. A class, not a generator: the world enters one for
-    every message it sends (0.3 us, not 1.2)."""
+    every message it sends (0.4 us, not 1.2)."""
     depth = 0
     pending = False
 
