@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -135,6 +136,53 @@ def test_forged_actions_claims_and_observations_are_rejected_and_change_nothing(
         assert graph[f"bee_{i}"] == sorted([f"/bee_sim/bee_{i}/brief",
                                             f"/bee_sim/bee_{i}/observation",
                                             "/bee_sim/orphans"]), graph
+
+
+FLOOD = r"""
+import sys, time
+import rclpy
+from bee_interfaces.msg import OrphanList
+from bee_sim.ros import topics
+
+rclpy.init()
+node = rclpy.create_node("flood")
+pub = node.create_publisher(OrphanList, topics.ORPHANS.name, topics.ORPHANS.qos)
+msg, n = OrphanList(run="another-run", mac=bytes(32)), 0
+try:
+    while True:  # until SIGINT: about 2,000 lists a second
+        msg.step = n % 1000
+        pub.publish(msg)
+        n += 1
+        time.sleep(0.0005)
+except (KeyboardInterrupt, Exception):
+    pass
+print(n, flush=True)
+rclpy.try_shutdown()
+"""
+
+
+def test_a_flood_of_another_runs_orphan_lists_changes_nothing(tmp_path):
+    """Anyone in the domain may publish on the orphan list's topic (another run's world does).
+    Its lists must not take the place of the world's: when agents heard the topic through a
+    history of one, an agent that read a foreign list first waited for its own world's list
+    until its bee was lost (two bees of four, in this episode, before the fix)."""
+    env = ros_env()
+    flood = subprocess.Popen([sys.executable, "-c", FLOOD], env=env, stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        proc, summary = _world(tmp_path, "w", "--config", "tiny", "--seed", "3", "--horizon",
+                               "600", env=env)
+        _, stderr = proc.communicate(timeout=180)
+    finally:
+        flood.send_signal(signal.SIGINT)
+        sent = int(flood.communicate(timeout=30)[0].split()[-1])
+    assert proc.returncode == 0, stderr[-3000:]
+    result = json.loads(summary.read_text())
+    assert result["complete"], result["outcome"]
+    assert result["score"] == in_process("tiny", 3, "env.horizon=600").score.to_dict()
+    assert result["late_actions"] == 0 and result["rejected_messages"] == 0
+    ignored = [int(n) for n in re.findall(r"rejected, (\d+) of other runs ignored", stderr)]
+    assert len(ignored) == 4 and min(ignored) > 100 and sent > 1000, (ignored, sent)
 
 
 def test_no_message_an_agent_hears_holds_a_failure_step():

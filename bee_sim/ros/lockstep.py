@@ -46,9 +46,11 @@ class Lockstep:
 
     def __init__(self, world: World, inbox: Inbox, peers: Peers, settlement: ClaimSettlement,
                  publish: Callable[[topics.Topic, Any], None], markers: Markers,
-                 step_timeout: float, signer: Signer):
+                 step_timeout: float, signer: Signer,
+                 republish: Callable[[topics.Topic, Any], None] | None = None):
         self.world, self.inbox, self.peers, self.settlement = world, inbox, peers, settlement
         self.publish, self.markers, self.step_timeout = publish, markers, step_timeout
+        self.republish = republish or publish  # again, not recorded twice
         self.signer = signer
         self.observations = ObservationsOut(world.obs, signer.c.run)  # as bytes (wire)
         self.late = 0
@@ -136,9 +138,11 @@ class Lockstep:
         def resend() -> None:
             nonlocal last_send
             if time.monotonic() - last_send > resend_every:
-                for i in active:
-                    if i not in inbox.actions:
-                        self.publish(topics.observation(i), observation(i, resend=True))
+                silent = [i for i in active if i not in inbox.actions]
+                if silent:  # its list may be what a silent agent waits for: it comes first
+                    self.republish(topics.ORPHANS, self._orphans_msg)
+                for i in silent:
+                    self.publish(topics.observation(i), observation(i, resend=True))
                 last_send = time.monotonic()
 
         def all_in() -> bool:  # every active bee answered, or is gone

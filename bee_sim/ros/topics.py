@@ -78,7 +78,11 @@ SCENARIO = Topic(f"{PREFIX}/scenario", "bee_interfaces/msg/Scenario", LATCHED,
 HELLO = Topic(f"{PREFIX}/hello", "bee_interfaces/msg/AgentHello", SIGNALS, "agents", "world")
 FAILURES = Topic(f"{PREFIX}/failures", "bee_interfaces/msg/FailureEvent", EVENTS,
                  "world", "recorders, observers")
-ORPHANS = Topic(f"{PREFIX}/orphans", "bee_interfaces/msg/OrphanList", LATCHED,
+# Deep, not latched at depth 1: a reader's history holds `depth` samples of a topic across
+# all its writers, and other runs (or anyone) may publish on this one. At depth 1 another
+# writer's list could take the place of the world's before an agent read it, and the agent
+# then waited for that list until its bee was lost (docs/ros.md, Faults).
+ORPHANS = Topic(f"{PREFIX}/orphans", "bee_interfaces/msg/OrphanList", EVENTS,
                 "world", "agents, recorders")
 CLAIMS = Topic(f"{PREFIX}/claims", "bee_interfaces/msg/OrphanClaim", SIGNALS,
                "agents", "retask")

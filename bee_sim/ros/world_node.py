@@ -95,7 +95,7 @@ class WorldNode(Node):
                                      claim_timeout, cfg.retask.adopt_threshold, self.sign)
         self.lockstep = Lockstep(world, self.inbox, self.peers, settlement, self.publish,
                                  Markers(self.publish, self.get_clock()), step_timeout,
-                                 self.sign)
+                                 self.sign, republish=self.republish)
         read = action_reader(credentials.run)  # the actions come as bytes (bee_sim.ros.wire)
         self.action_subs = []
         for i in range(n):
@@ -118,6 +118,10 @@ class WorldNode(Node):
             self.pubs[topic.name].publish(msg)
             self.record(topic.name, msg)
 
+    def republish(self, topic: topics.Topic, msg: Any) -> None:
+        """Publish again a message already published and recorded: not recorded twice."""
+        self.pubs[topic.name].publish(msg)
+
     def announce(self) -> None:
         """The latched scenario (for the retask node and recorders), each agent's brief, and the
         first orphan list (agents say hello once they have it)."""
@@ -137,7 +141,7 @@ class WorldNode(Node):
         discovery, and `every_second()` runs."""
         def relatch() -> None:
             for topic, msg in self.latched:
-                self.pubs[topic.name].publish(msg)
+                self.republish(topic, msg)
             every_second()
         self.peers.wait(executor, timeout, hint, relatch=relatch)
 
