@@ -47,10 +47,12 @@ class Peers:
         return (len(self.hello_agents) == self.n_bees and self.hello_retask
                 and len(self.retask_hears) == self.n_bees)
 
-    def wait(self, executor, timeout: float, hint: str,
-             relatch: Callable[[], None]) -> None:
-        """Spin until every peer has said hello; `relatch()` every second for peers that
-        joined before discovery. Raises TimeoutError naming who is missing, and `hint`."""
+    def wait(self, executor, timeout: float, hint: str, relatch: Callable[[], None],
+             unmatched: Callable[[], list[int]] = list) -> None:
+        """Spin until every peer has said hello and no bee is `unmatched()` (DDS matches each
+        pair of endpoints on its own: an agent heard on one topic may not be on its
+        observations yet); `relatch()` every second for peers that joined before discovery.
+        Raises TimeoutError naming who is missing, and `hint`."""
         last = time.monotonic()
 
         def keep_latching() -> None:
@@ -59,7 +61,8 @@ class Peers:
                 relatch()
                 last = time.monotonic()
 
-        if not spin_until(executor, lambda: self.ready, timeout, on_tick=keep_latching):
+        if not spin_until(executor, lambda: self.ready and not unmatched(), timeout,
+                          on_tick=keep_latching):
             missing = sorted(set(range(self.n_bees)) - self.hello_agents)
             deaf = sorted(set(range(self.n_bees)) - self.retask_hears)
             who = ([f"agents {missing}"] if missing else []) + \
@@ -67,6 +70,10 @@ class Peers:
             parts = ([f"no hello from {' and '.join(who)}"] if who else []) + \
                 ([f"the retask node hears no claims from bees {deaf}"]
                  if self.hello_retask and deaf else [])
+            if not parts:
+                unheard = (f"bees {unmatched()}: their agents said hello, but the world's "
+                           "observation and action topics are not matched to them")
+                parts = [unheard]
             raise TimeoutError(f"{'; '.join(parts)} after {timeout:.0f} s{hint}")
 
     # ------------------------------------------------------------------ the episode

@@ -136,14 +136,16 @@ class WorldNode(Node):
 
     def wait_for_peers(self, executor, hint: str, timeout: float,
                        every_second: Callable[[], None] = lambda: None) -> None:
-        """Until every agent and the retask node said hello; the scenario and the briefs go
-        out again every second meanwhile (not recorded twice), for peers that joined before
-        discovery, and `every_second()` runs."""
+        """Until every agent and the retask node said hello and each bee's observations and
+        actions are matched; the scenario and the briefs go out again every second meanwhile
+        (not recorded twice), for peers that joined before discovery, and `every_second()`
+        runs."""
         def relatch() -> None:
             for topic, msg in self.latched:
                 self.republish(topic, msg)
             every_second()
-        self.peers.wait(executor, timeout, hint, relatch=relatch)
+        self.peers.wait(executor, timeout, hint, relatch=relatch,
+                        unmatched=lambda: self.unmatched()[0])
 
     def unmatched(self) -> tuple[list[int], bool]:
         """The bees whose agents, and whether the retask node, DDS has not matched to this
