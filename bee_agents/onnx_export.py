@@ -29,6 +29,11 @@ distance statistics, never allowed by the action mask), so onnx_policy drops the
 before the call: the same actions for about K_filled / K of the work (harvest actions then
 index the filled slots, which onnx_policy maps back).
 
+The worker and the retasking net sit in If nodes (`_only_when_needed`): the worker runs when
+some bee's goal is not DO_NOTHING (under DO_NOTHING's mask the worker's argmax is DO_NOTHING,
+whatever its scores), the retasking net when there are pairs. Nine decisions in ten are
+DO_NOTHING in a default episode, so one bee's call takes about half the time (issue 12).
+
 Everything the policy needs to rebuild its inputs is in the model's metadata_props, under the
 key "bee_sim", as JSON (no sidecar file):
 
@@ -71,7 +76,7 @@ import torch
 from torch import nn
 
 from bee_retask.features import DIM
-from bee_sim.core import HARVEST
+from bee_sim.core import DO_NOTHING, HARVEST
 from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.core.features import FlowerFeature as Fl
 from bee_sim.schema import to_tree
@@ -237,16 +242,19 @@ def _check_torch(acting: Acting, K: int) -> None:
 
 def _check_onnx(path: Path, acting: Acting, K: int) -> None:
     """ONNX Runtime's actions and goals are torch's on random inputs of several A, with the
-    slot axis cut (as onnx_policy calls it) and without pairs; p_adopt within 1e-5. Float32
-    sums in another order may split a near-tie of random scores the other way: one choice of
-    the 164 may differ."""
+    slot axis cut (as onnx_policy calls it), without pairs, and with every goal DO_NOTHING
+    (the worker's If takes its other branch); p_adopt within 1e-5. Float32 sums in another
+    order may split a near-tie of random scores the other way: one choice of the 172 may
+    differ."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     bad = 0
     for seed, (A, k, P) in enumerate(((1, K, 0), (5, K, 3), (64, K, 16), (9, K // 2, 1),
-                                      (3, 1, 0))):
+                                      (3, 1, 0), (4, K, 0))):
         x = random_inputs(k, A, P, 100 + seed)
+        if seed == 5:   # nothing but DO_NOTHING allowed: every goal is DO_NOTHING, no worker
+            x[3][:, N_FIXED:] = x[3][:, 1:N_FIXED] = False
         with torch.inference_mode():
             want = [t.numpy() for t in acting(*x)]
         got = sess.run(list(OUTPUTS), {n: t.numpy() for n, t in zip(INPUTS, x, strict=True)})
@@ -307,6 +315,94 @@ def _float16_initializers(model) -> int:
     return saved
 
 
+def _only_when_needed(model) -> None:
+    """Wrap the worker and the retasking net in If nodes, so that a call computes them only
+    where their answer is needed. Most of a bee's decisions are the coordinator's DO_NOTHING
+    (about nine in ten in a default episode), and then the worker's argmax, under that goal's
+    mask, is DO_NOTHING whatever its scores: the worker runs when some bee's goal is another
+    one, else every action is DO_NOTHING. The retasking net runs when there are pairs. The
+    outputs are the same numbers either way (_check_onnx tries both branches)."""
+    from onnx import TensorProto, helper
+
+    g = model.graph
+    producer = {out: n for n in g.node for out in n.output}
+    constant = {i.name for i in g.initializer}
+    for n in g.node:   # in graph order: nodes of constants only stay (folded at load)
+        if all(not i or i in constant for i in n.input):
+            constant.update(n.output)
+
+    def needs(name: str) -> set[int]:
+        seen: set[int] = set()
+        stack = [name]
+        while stack:
+            n = producer.get(stack.pop())
+            if n is not None and id(n) not in seen and n.output[0] not in constant:
+                seen.add(id(n))
+                stack.extend(n.input)
+        return seen
+
+    goals, actions, pairs = needs("goals"), needs("actions"), needs("p_adopt")
+    parts = {"actions": actions - goals - pairs, "p_adopt": pairs - goals - actions}
+    users: dict[str, set[int]] = {}
+    for n in g.node:
+        for i in n.input:
+            users.setdefault(i, set()).add(id(n))
+    for ids in parts.values():   # the constants only a branch uses go into it (an outer
+        for n in reversed(g.node):  # value is an implicit input, passed on every call)
+            used_by = set().union(*(users.get(o, set()) for o in n.output))
+            if n.output[0] in constant and used_by and used_by <= ids:
+                ids.add(id(n))
+    inits = {key: [i for i in g.initializer if users.get(i.name, {0}) <= ids]
+             for key, ids in parts.items()}
+    moved = parts["actions"] | parts["p_adopt"]
+    moved_inits = {i.name for branch_inits in inits.values() for i in branch_inits}
+    branch = {key: [n for n in g.node if id(n) in ids] for key, ids in parts.items()}
+    kept = [n for n in g.node if id(n) not in moved]
+    kept_inits = [i for i in g.initializer if i.name not in moved_inits]
+    for key, nodes in branch.items():   # the branch's own name for what it computes
+        for n in nodes:
+            n.output[:] = [f"{key}__computed" if o == key else o for o in n.output]
+
+    def graph(name: str, nodes: list, out: str, elem: int, key: str = ""):
+        return helper.make_graph(nodes, name, [], [helper.make_tensor_value_info(out, elem,
+                                                                                 None)],
+                                 initializer=inits.get(key, []))
+
+    int64, f32 = TensorProto.INT64, TensorProto.FLOAT
+    nothing = helper.make_tensor("goal_nothing", int64, [], [GOAL_NOTHING])
+    zero = helper.make_tensor("do_nothing", int64, [1], [DO_NOTHING])
+    kept += [
+        helper.make_node("Constant", [], ["goal_nothing"], value=nothing),
+        helper.make_node("Equal", ["goals", "goal_nothing"], ["idle"]),
+        helper.make_node("Not", ["idle"], ["busy"]),
+        helper.make_node("Cast", ["busy"], ["busy_i"], to=int64),
+        helper.make_node("ReduceMax", ["busy_i"], ["any_busy_i"], keepdims=0),
+        helper.make_node("Cast", ["any_busy_i"], ["any_busy"], to=TensorProto.BOOL),
+        helper.make_node("If", ["any_busy"], ["actions"], name="worker_if_a_goal_needs_it",
+                         then_branch=graph("worker", branch["actions"], "actions__computed",
+                                           int64, "actions"),
+                         else_branch=graph("all_do_nothing", [
+                             helper.make_node("Shape", ["goals"], ["a_shape"]),
+                             helper.make_node("ConstantOfShape", ["a_shape"],
+                                              ["actions__none"], value=zero)],
+                             "actions__none", int64)),
+        helper.make_node("Size", ["pairs"], ["n_pairs"]),
+        helper.make_node("Constant", [], ["no_pairs"],
+                         value=helper.make_tensor("no_pairs_v", int64, [], [0])),
+        helper.make_node("Greater", ["n_pairs", "no_pairs"], ["has_pairs"]),
+        helper.make_node("If", ["has_pairs"], ["p_adopt"], name="retask_if_pairs",
+                         then_branch=graph("retask", branch["p_adopt"], "p_adopt__computed",
+                                           f32, "p_adopt"),
+                         else_branch=graph("no_pairs", [helper.make_node(
+                             "Constant", [], ["p_adopt__none"],
+                             value=helper.make_tensor("empty", f32, [0], []))],
+                             "p_adopt__none", f32))]
+    del g.node[:]
+    g.node.extend(kept)
+    del g.initializer[:]
+    g.initializer.extend(kept_inits)
+
+
 def export(checkpoint: str | os.PathLike, out: str | os.PathLike, algo: str | None = None,
            verify: bool = True) -> Path:
     """Write the ONNX acting graph of `checkpoint` to `out` (see the module's docstring).
@@ -340,6 +436,7 @@ def export(checkpoint: str | os.PathLike, out: str | os.PathLike, algo: str | No
                                   f"({first[:200]})") from exc
         model = onnx.load(str(tmp))
         _float16_initializers(model)
+        _only_when_needed(model)
         model.producer_name, model.doc_string = "bee_agents.onnx_export", (
             f"bee_sim {got} policy from {checkpoint.name}: see bee_agents/onnx_export.py")
         entry = model.metadata_props.add()

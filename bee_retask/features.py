@@ -36,38 +36,44 @@ SLICES = {"bee": slice(0, BEE_DIM),
 
 def pair_features(obs: Observation, world: Config,
                   rc: RetaskNetConfig) -> tuple[np.ndarray, np.ndarray]:
-    """-> features (B, N, O, DIM) float32, eligible (B, N, O) bool."""
+    """-> features (B, N, O, DIM) float32, eligible (B, N, O) bool.
+
+    Written into one float32 array, column by column: an agent calls this for its one bee
+    each step with orphans, where each numpy call's overhead, not its arithmetic, is the
+    cost. Every value is computed in float64 and cast once, as by `astype(np.float32)`."""
     g = world.env.grid
     g1 = g - 1
     bee, orph, tasks = obs.bee, obs.orphans, obs.tasks
     B, N, O, _ = orph.shape
     K = tasks.shape[2]
-    row = np.rint(bee[..., Bee.Y] * g1).astype(np.int64)[..., None]
-    col = np.rint(bee[..., Bee.X] * g1).astype(np.int64)[..., None]
-    f_row = np.rint(orph[..., Fl.Y] * g1).astype(np.int64)
-    f_col = np.rint(orph[..., Fl.X] * g1).astype(np.int64)
-    d = column_gap(col, f_col, g) + np.abs(row - f_row)
-    ahead = (f_col - col) % g
-    theta = np.arctan2(np.abs(f_row - row), ahead) / (np.pi / 2)
+    feats = np.empty((B, N, O, DIM), np.float32)
+    feats[..., SLICES["bee"]] = bee[..., BEE_COLUMNS][:, :, None]
+    feats[..., SLICES["flower"]] = orph
+
+    cell = np.rint(bee[..., [Bee.Y, Bee.X]] * g1).astype(np.int64)[:, :, None]  # (B, N, 1, 2)
+    row, col = cell[..., 0], cell[..., 1]
+    f_cell = np.rint(orph[..., [Fl.Y, Fl.X]] * g1).astype(np.int64)
+    f_row, f_col = f_cell[..., 0], f_cell[..., 1]
+    d_norm, theta, s_path = range(SLICES["path"].start, SLICES["path"].stop)
+    feats[..., d_norm] = (column_gap(col, f_col, g) + np.abs(row - f_row)) / g
+    feats[..., theta] = np.arctan2(np.abs(f_row - row), (f_col - col) % g) / (np.pi / 2)
     steps = steps_until_reach(row, col, f_row, f_col, g)
     detour = np.where(steps >= 0, steps, rc.unreachable_detour * g)
-    s_path = np.exp(-detour / rc.path_scale)
-    path = np.stack([d / g, theta, s_path], axis=-1)
+    feats[..., s_path] = np.exp(-detour / rc.path_scale)
 
     open_ = (obs.task_mask > 0) & (tasks[..., Fl.HARVESTED] < 0.5)
     n_open = open_.sum(-1)
-    u = np.where(open_, tasks[..., Fl.URGENCY], 0.0)
-    u_bar = u.sum(-1) / np.maximum(n_open, 1)
-    n_urgent = (open_ & (tasks[..., Fl.URGENCY] >= rc.urgent_above)).sum(-1)
+    urgency = tasks[..., Fl.URGENCY]
+    u_bar = np.where(open_, urgency, 0.0).sum(-1) / np.maximum(n_open, 1)
+    n_urgent = (open_ & (urgency >= rc.urgent_above)).sum(-1)
     n_high = (open_ & (tasks[..., Fl.PRIORITY] >= max(world.flowers.priorities))).sum(-1)
     w = n_open + 0.5 * n_urgent + 0.3 * n_high
-    cap = 1.0 - bee[..., Bee.LOAD]
-    ctx = np.stack([n_open / K, u_bar, w / K, cap], axis=-1)
-
-    x_bee = bee[..., BEE_COLUMNS]
-    feats = np.concatenate([np.broadcast_to(x_bee[:, :, None], (B, N, O, BEE_DIM)), orph, path,
-                            np.broadcast_to(ctx[:, :, None], (B, N, O, CONTEXT_DIM))], axis=-1)
-    return feats.astype(np.float32), eligible_pairs(obs)
+    tasks_open, urgency_mean, workload, capacity = range(SLICES["context"].start, DIM)
+    feats[..., tasks_open] = (n_open / K)[..., None]
+    feats[..., urgency_mean] = u_bar[..., None]
+    feats[..., workload] = (w / K)[..., None]
+    feats[..., capacity] = (1.0 - bee[..., Bee.LOAD])[..., None]
+    return feats, eligible_pairs(obs)
 
 
 def eligible_pairs(obs: Observation) -> np.ndarray:

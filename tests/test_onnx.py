@@ -278,8 +278,9 @@ def test_a_policy_with_bee_freqs_exports_them(tmp_path, one_thread):
 
 
 def test_an_onnx_file_from_before_steps_left_acts_on_todays_observation(cfg):
-    """The shipped graphs take 6 bee features; today's observation has 7."""
-    policy = make_onnx(cfg, 0, "checkpoints/hdrl.onnx", algo="hdrl")
+    """The shipped pg.onnx, exported before STEPS_LEFT was observed (and before the If
+    nodes), takes 6 bee features; today's observation has 7."""
+    policy = make_onnx(cfg, 0, "checkpoints/pg.onnx", algo="pg")
     assert policy.bee_width == 6 < len(BEE_FEATURES)
     world = World(cfg, [generate(cfg, 3)])
     actions, _ = policy.act(world.obs)
