@@ -4,6 +4,7 @@ same tables."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -70,15 +71,19 @@ def cluster():
         _wait_for_nodes(address, 2, procs)
         yield address
     finally:
+        # the second node first, and SIGTERM to `ray start` alone: it drains through the
+        # head's GCS, which a signal to the whole group would stop first (then the drain
+        # waits 30 s for it); whatever is left of the group goes after
         for p in reversed(procs):
             if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in reversed(procs):
+                p.terminate()
             try:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+                p.kill()
                 p.wait()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
         shutil.rmtree(temp, ignore_errors=True)
 
 
