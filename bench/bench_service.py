@@ -29,6 +29,11 @@ meet), else each kind in a domain of its own that this bench picks:
 3. realtime_learned (`--realtime-steps`, default 2000; 0 skips it): the world at `--rate`
    (default 50 Hz) with hdrl agents; its late actions.
 
+`--learned-against FILE` adds a fourth run to each round, service_learned_against: hdrl
+agents acting from FILE (another export of the policy, an older one for instance), and
+`ratio_learned_steps_per_s_over_against`, the median of the rounds' ratios of the shipped
+file's steps/s to FILE's: what a change to the export gives the lockstep, measured in turns.
+
 For each run, the CPU time (utime + stime, from /proc) of every process over the timed steps
 is reported per step and role (`*_cpu_ms_per_step_*`). When the machine has fewer cores than
 processes, the step is bounded by that total over the number of cores, so the CPU ratio
@@ -462,6 +467,9 @@ def main() -> None:
     parser.add_argument("--realtime-steps", type=int, default=2000,
                         help="steps of the real-time run with learned agents (0: none)")
     parser.add_argument("--rate", type=float, default=50.0, help="its rate (Hz, default 50)")
+    parser.add_argument("--learned-against", metavar="FILE", default=None,
+                        help="also run hdrl agents acting from FILE (an .onnx) in each round, "
+                             "beside the shipped file")
     parser.add_argument("--policy", default="hdrl", help=argparse.SUPPRESS)
     parser.add_argument("--role", choices=["bench", "hub", "peer", "decide"], default="bench",
                         help=argparse.SUPPRESS)
@@ -482,7 +490,8 @@ def main() -> None:
         sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")
     if shutil.which("ros2") is None:
         sys.exit("bench_service: ros2 is not on PATH: source install/setup.bash first")
-    domain = domains(len(KINDS) + 2)
+    kinds = KINDS + (["service_learned_against"] if args.learned_against else [])
+    domain = domains(len(kinds) + 2)
     world_args = ["--no-record", "--quiet", "--seed", str(args.seed), "--horizon",
                   str(args.horizon)]
     world = ["ros2", "run", "bee_sim", "world", *world_args]
@@ -497,31 +506,33 @@ def main() -> None:
                     "load_avg_1min_at_start": round(os.getloadavg()[0], 2)}
     for policy in ("greedy", "hdrl"):  # an agent's start-up and decisions, alone
         result.update(decide(policy, "learned" if policy == "hdrl" else "greedy"))
-    runs: dict[str, list[dict]] = {k: [] for k in KINDS}
+    runs: dict[str, list[dict]] = {k: [] for k in kinds}
     with tempfile.TemporaryDirectory(prefix="bench_service_") as tmp:
         tmp = Path(tmp)
-        commands = {"service": " ".join(world), "service_learned": " ".join(world)
-                    + " --policy hdrl"}
+        extras = {"service": [], "service_learned": ["--policy", "hdrl"],
+                  "service_learned_against": ["--policy", "hdrl", "--checkpoint",
+                                              str(args.learned_against)]}
+        commands = {k: " ".join([*world, *extras[k]]) for k in kinds if k != "pingpong"}
         for r in range(args.rounds):  # interleaved, each round in another order
-            for kind in KINDS[r % len(KINDS):] + KINDS[:r % len(KINDS)]:
+            for kind in kinds[r % len(kinds):] + kinds[:r % len(kinds)]:
                 if kind == "pingpong":
                     out, hub_cmd, peer_cmd = pingpong(args.horizon, domain[0], tmp)
                     commands["pingpong_hub"], commands["pingpong_peers"] = hub_cmd, peer_cmd
                 else:
-                    extra = ["--policy", "hdrl"] if kind == "service_learned" else []
-                    out, _ = service(kind, [*world, *extra], domain[KINDS.index(kind)], tmp)
+                    out, _ = service(kind, [*world, *extras[kind]], domain[kinds.index(kind)],
+                                     tmp)
                 runs[kind].append(out)
                 print(f"bench_service: round {r + 1}/{args.rounds}: {kind} "
                       f"{out[f'{kind}_steps_per_s']} steps/s", file=sys.stderr, flush=True)
         nm, _ = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
-                        domain[len(KINDS)], tmp)
+                        domain[len(kinds)], tmp)
         if args.realtime_steps:
             rt, _ = service("realtime_learned", ["ros2", "run", "bee_sim", "world",
                                                  "--no-record", "--quiet", "--seed",
                                                  str(args.seed), "--horizon",
                                                  str(args.realtime_steps), "--rate",
                                                  str(args.rate), "--policy", "hdrl"],
-                            domain[len(KINDS) + 1], tmp)
+                            domain[len(kinds) + 1], tmp)
             commands["realtime_learned"] = (f"ros2 run bee_sim world --no-record --quiet --seed "
                                             f"{args.seed} --horizon {args.realtime_steps} "
                                             f"--rate {args.rate} --policy hdrl")
@@ -536,11 +547,19 @@ def main() -> None:
                / s["service_steps_per_s"]}
               for p, s, ln in zip(runs["pingpong"], runs["service"], runs["service_learned"],
                                   strict=True)]
+    for i, against in enumerate(runs.get("service_learned_against", [])):
+        paired[i]["learned_over_against_steps_per_s"] = (
+            runs["service_learned"][i]["service_learned_steps_per_s"]
+            / against["service_learned_against_steps_per_s"])
     result["per_round"] = [{k: round(v, 3) for k, v in r.items()} for r in paired]
     ratio = {k: round(float(np.median([r[k] for r in paired])), 3) for k in paired[0]}
     result["ratio_service_steps_per_s_over_pingpong"] = ratio["service_over_pingpong_steps_per_s"]
     result["ratio_service_p99_over_pingpong_p99"] = ratio["service_over_pingpong_p99"]
     result["ratio_learned_steps_per_s_over_service"] = ratio["learned_over_service_steps_per_s"]
+    if args.learned_against:
+        result["learned_against"] = str(args.learned_against)
+        result["ratio_learned_steps_per_s_over_against"] = ratio[
+            "learned_over_against_steps_per_s"]
     result["ratio_service_cpu_over_pingpong_cpu"] = round(
         result["service_cpu_ms_per_step_total"] / result["pingpong_cpu_ms_per_step_total"], 2)
     goals = {"service steps/s >= 0.85x the ping-pong's":
