@@ -1,5 +1,6 @@
-"""The real-time schedule of the world's lockstep (`--rate`): the bees always get a whole
-period from the moment their observations go out, however long the world's own work took."""
+"""The world's lockstep: its real-time schedule (`--rate`), where the bees always get a whole
+period from the moment their observations go out, however long the world's own work took; and
+its start, which waits for every hello and for each bee's topics to be matched."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 
 from bee_sim.ros.lockstep import Lockstep
+from bee_sim.ros.peers import Peers
 
 PERIOD = 0.02   # --rate 50
 
@@ -54,3 +56,22 @@ def test_a_world_a_whole_period_behind_restarts_the_ticks_from_now(executor):
     before, deadline, nxt, after = wait(executor, tick)
     assert before + PERIOD <= deadline <= after + PERIOD
     assert nxt == deadline
+
+
+def test_every_hello_does_not_start_the_episode_while_a_bees_topics_are_unmatched(executor):
+    """DDS matches each pair of endpoints on its own: an agent heard on the hello topic may
+    not be matched on its observations yet, and an observation sent then is lost."""
+    peers = Peers(2, lost_timeout=3.0)
+    peers.greet_agent(0)
+    peers.greet_agent(1)
+    peers.greet_retask([0, 1])
+    assert peers.ready
+    unmatched = [1]
+    with pytest.raises(TimeoutError, match=r"^bees \[1\]: their agents said hello, but the "
+                                           r"world's observation and action topics are not "
+                                           r"matched to them after 0 s$"):
+        peers.wait(executor, 0.3, "", relatch=lambda: None, unmatched=lambda: unmatched)
+    unmatched.clear()   # matched now: the episode starts at once
+    start = time.monotonic()
+    peers.wait(executor, 5.0, "", relatch=lambda: None, unmatched=lambda: unmatched)
+    assert time.monotonic() - start < 1.0
