@@ -47,10 +47,10 @@ class Lockstep:
     def __init__(self, world: World, inbox: Inbox, peers: Peers, settlement: ClaimSettlement,
                  publish: Callable[[topics.Topic, Any], None], markers: Markers,
                  step_timeout: float, signer: Signer,
-                 republish: Callable[[topics.Topic, Any], None] | None = None):
+                 republish: Callable[[topics.Topic, Any], None]):
         self.world, self.inbox, self.peers, self.settlement = world, inbox, peers, settlement
         self.publish, self.markers, self.step_timeout = publish, markers, step_timeout
-        self.republish = republish or publish  # again, not recorded twice
+        self.republish = republish  # a message sent again: not recorded twice
         self.signer = signer
         self.observations = ObservationsOut(world.obs, signer.c.run)  # as bytes (wire)
         self.late = 0
