@@ -24,8 +24,8 @@ from .config import Config
 from .core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, Observation
 from .core.features import BeeFeature as Bee
 from .core.features import FlowerFeature as Fl
-from .core.harvest import not_to_pass_up
-from .core.reach import row_reaches, steps_until_reach
+from .core.harvest import not_to_pass_up, not_to_pass_up_at
+from .core.reach import row_reaches, row_reaches_at, steps_until_reach, steps_until_reach_at
 
 ENTRY_POINT_GROUP = "bee_sim.policies"
 
@@ -59,18 +59,34 @@ class RandomPolicy:
 
 class GreedyPolicy:
     """Earliest-deadline, highest-priority task in reach; offload before overflow; recharge
-    when low; claim the orphans on its own trajectory, scored by how soon it passes them."""
+    when low; claim the orphans on its own trajectory, scored by how soon it passes them.
+
+    One bee (B = N = 1, what an agent process decides each step) takes `_act_one`: the same
+    actions and claim scores as the array form, in Python over the open slots and the listed
+    orphans, because the array form's ~80 numpy calls on arrays of a few elements were most
+    of an agent's CPU per step (issue 12). tests/test_policies.py checks the two agree."""
 
     name = "greedy"
 
     def __init__(self, cfg: Config, seed: int | None = None):
         self.cfg = cfg
         self.grid = cfg.env.grid
+        # the thresholds as the array form compares them: float32, as the bees' features
+        g = cfg.greedy
+        self._offload_above = float(np.float32(g.offload_above))
+        self._recharge_below = float(np.float32(g.recharge_below))
 
     def reset(self, seed: int | None = None) -> None:
         pass
 
     def act(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
+        if obs.bee.shape[0] * obs.bee.shape[1] == 1:
+            return self._act_one(obs)
+        return self._act_array(obs)
+
+    # ------------------------------------------------------------------ any batch
+
+    def _act_array(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
         g = self.cfg.greedy
         bee, tasks = obs.bee, obs.tasks
         energy, load, now = bee[..., Bee.ENERGY], bee[..., Bee.LOAD], bee[..., Bee.TIME]
@@ -103,6 +119,57 @@ class GreedyPolicy:
         ahead = steps_until_reach(row, col, f_row, f_col, self.grid)
         score = 0.5 + 0.5 * np.exp(-np.maximum(ahead, 0) / 5.0)  # s_path of sec. 4.8
         return np.where(want, score, 0.0)
+
+    # ------------------------------------------------------------------ one bee
+
+    def _act_one(self, obs: Observation) -> tuple[np.ndarray, np.ndarray | None]:
+        """`_act_array` for one bee. Python floats hold the float32 features exactly; what
+        the array form computes in float32 (the deadline key) is computed in float32."""
+        bee = obs.bee[0, 0].tolist()
+        now = bee[Bee.TIME]
+        action, best = DO_NOTHING, None
+        slots = np.flatnonzero(obs.action_mask[0, 0, HARVEST:] > 0)
+        if slots.size:
+            late = self.cfg.flowers.soft_late_yield
+            for j, f in zip(slots.tolist(), obs.tasks[0, 0, slots].tolist(), strict=True):
+                if not_to_pass_up_at(now, f[Fl.T_MIN], f[Fl.T_MAX], f[Fl.HARD] > 0.5, late):
+                    key = np.float32(f[Fl.T_MAX]) - _MILLI * np.float32(f[Fl.PRIORITY])
+                    if best is None or key < best:
+                        action, best = HARVEST + j, key
+        if bee[Bee.LOAD] >= self._offload_above:
+            action = GROOM_OFFLOAD
+        if bee[Bee.ENERGY] < self._recharge_below:
+            action = GROOM_RECHARGE
+        return np.full((1, 1), action, np.int64), self._claims_one(obs, bee)
+
+    def _claims_one(self, obs: Observation, bee: list[float]) -> np.ndarray | None:
+        listed = np.flatnonzero(obs.orphan_mask[0, 0] > 0)
+        if not listed.size:
+            return None
+        claims = np.zeros(obs.orphan_mask.shape, np.float64)
+        task_mask = obs.task_mask[0, 0]
+        if bee[Bee.TERMINATED] != 0 or task_mask.sum() >= task_mask.shape[0]:
+            return claims  # failed, or no free slot: it wants none
+        g1, now = self.grid - 1, bee[Bee.TIME]
+        row, col = np.rint(obs.bee[0, 0, _BEE_YX] * g1).astype(np.int64).tolist()
+        orph = obs.orphans[0, 0, listed]
+        cells = np.rint(orph[:, _FLOWER_YX] * g1).astype(np.int64).tolist()
+        wanted, exponents = [], []
+        for o, (f_row, f_col), hard, t_max in zip(listed.tolist(), cells,
+                                                  orph[:, Fl.HARD].tolist(),
+                                                  orph[:, Fl.T_MAX].tolist(), strict=True):
+            still_useful = hard == 0 or now <= t_max
+            if row_reaches_at(row, f_row) and still_useful:
+                ahead = steps_until_reach_at(row, col, f_row, f_col, self.grid)
+                wanted.append(o)
+                exponents.append(-max(ahead, 0) / 5.0)
+        if wanted:  # np.exp, as the array form: the same float64 bits
+            claims[0, 0, wanted] = 0.5 + 0.5 * np.exp(np.array(exponents))
+        return claims
+
+
+_MILLI = np.float32(1e-3)   # the array form's `1e-3 * priority`, in float32 (NEP 50)
+_BEE_YX, _FLOWER_YX = [Bee.Y, Bee.X], [Fl.Y, Fl.X]
 
 
 BUILTIN: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "greedy": GreedyPolicy}

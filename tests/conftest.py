@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bee_sim.config import Config, load_config
-from bee_sim.core import NO_FAILURE, Scenario
+from bee_sim.core import NO_FAILURE, Observation, Scenario
 
 
 @pytest.fixture(scope="session")
@@ -45,6 +45,17 @@ def hand_scenario(grid: int, horizon: int, bees, flowers, seed: int = 0) -> Scen
 
 def cfg_with(cfg: Config, **dotted) -> Config:
     return cfg.replace(**dotted)
+
+
+def one_bee_slices(obs: Observation):
+    """Each bee's observation as an agent process has it: a (1, 1, ...) batch."""
+    B, N = obs.bee.shape[:2]
+    for b in range(B):
+        for i in range(N):
+            yield Observation(**{name: getattr(obs, name)[b:b + 1, i:i + 1]
+                                 for name in ("bee", "tasks", "task_mask", "orphans",
+                                              "orphan_mask", "action_mask", "task_ids")},
+                              orphan_ids=obs.orphan_ids[b:b + 1])
 
 
 # Which tests belong to which tier: a whole file, or one test of it.

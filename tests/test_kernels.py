@@ -17,7 +17,15 @@ from reference_world import World as ArrayWorld
 
 from bee_sim.config import load_config
 from bee_sim.core import World, generate, harvest, in_reach, kernels
-from bee_sim.core.reach import in_reach_at
+from bee_sim.core.reach import (
+    column_gap,
+    column_gap_at,
+    in_reach_at,
+    row_reaches,
+    row_reaches_at,
+    steps_until_reach,
+    steps_until_reach_at,
+)
 
 PRESETS = ["tiny", "default", "all_hard", "tight_energy", "tight_capacity", "window_steps",
            "failures_together"]
@@ -48,6 +56,12 @@ def test_the_scalar_reach_is_the_array_reach_on_every_cell():
     ref = in_reach(br, bc, fr, fc, g)
     got = np.vectorize(lambda *a: in_reach_at(*a, g))(br, bc, fr, fc)
     np.testing.assert_array_equal(got, ref)
+    ahead = steps_until_reach(br, bc, fr, fc, g)
+    got = np.vectorize(lambda *a: steps_until_reach_at(*a, g))(br, bc, fr, fc)
+    np.testing.assert_array_equal(got, ahead)
+    np.testing.assert_array_equal(np.vectorize(row_reaches_at)(br, fr), row_reaches(br, fr))
+    np.testing.assert_array_equal(np.vectorize(lambda a, b: column_gap_at(a, b, g))(bc, fc),
+                                  column_gap(bc, fc, g))
 
 
 def test_the_kernels_sum_a_row_as_numpy_does():

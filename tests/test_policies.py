@@ -6,9 +6,10 @@ from importlib.metadata import EntryPoint
 
 import numpy as np
 import pytest
-from conftest import hand_scenario
+from conftest import hand_scenario, one_bee_slices
 
 from bee_sim import policies
+from bee_sim.config import load_config
 from bee_sim.core import DO_NOTHING, GROOM_OFFLOAD, GROOM_RECHARGE, HARVEST, World, generate
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
@@ -52,6 +53,34 @@ def test_greedy_offloads_before_overflow_and_recharges_when_low(tiny_cfg):
     world.step(*greedy.act(world.obs))
     assert world.harvested[0, 0]
     assert greedy.act(world.obs)[0][0, 0] == DO_NOTHING  # nothing left in reach
+
+
+@pytest.mark.parametrize("preset", ["default", "all_hard", "failures_together"])
+def test_greedy_for_one_bee_decides_what_the_array_form_decides_bit_for_bit(preset):
+    """An agent process decides for its one bee (`_act_one`); the batched env, the study and
+    the in-process episode decide for many (`_act_array`). Actions and claim scores must be
+    the same to the bit, or a distributed episode would not replay its in-process twin.
+    Thresholds that float32 does not hold (0.7, 0.3) and no late yield are in the mix."""
+    cfg = load_config(preset).replace(**{"greedy.offload_above": 0.7,
+                                          "greedy.recharge_below": 0.3,
+                                          "flowers.soft_late_yield": 0.0,
+                                          "flowers.soft_early_yield": 0.3})
+    greedy = make_policy("greedy", cfg)
+    world = World(cfg, [generate(cfg, s) for s in range(2)])
+    seen = {"claims": 0, "harvest": 0, "groom": 0}
+    while world.t < min(world.horizon, 300):
+        for one in one_bee_slices(world.obs):
+            (a1, c1), (a2, c2) = greedy._act_array(one), greedy._act_one(one)
+            assert a2.dtype == a1.dtype and a2.shape == a1.shape and (a2 == a1).all(), (a1, a2)
+            assert (c1 is None) == (c2 is None)
+            if c1 is not None:
+                assert c2.dtype == c1.dtype and c2.shape == c1.shape
+                assert (c2.view(np.int64) == c1.view(np.int64)).all(), (c1, c2)
+                seen["claims"] += bool(c1.any())
+            seen["harvest"] += int(a1[0, 0] >= HARVEST)
+            seen["groom"] += int(a1[0, 0] in (GROOM_OFFLOAD, GROOM_RECHARGE))
+        world.step(*greedy.act(world.obs))
+    assert min(seen.values()) > 0, seen
 
 
 def test_greedy_claims_orphans_on_its_trajectory_and_the_nearest_wins(tiny_cfg):

@@ -54,3 +54,26 @@ def in_reach_at(bee_row: int, bee_col: int, flower_row: int, flower_col: int,
     (kernels.py); tests/test_rules.py checks it against `in_reach` on every cell."""
     gap = abs(bee_col - flower_col)
     return abs(bee_row - flower_row) + min(gap, grid - gap) <= 1
+
+
+def column_gap_at(col_a: int, col_b: int, grid: int) -> int:
+    """`column_gap` for two columns, in scalar form."""
+    gap = abs(col_a - col_b)
+    return min(gap, grid - gap)
+
+
+def row_reaches_at(bee_row: int, flower_row: int) -> bool:
+    """`row_reaches` for one bee and one flower, in scalar form."""
+    return abs(bee_row - flower_row) <= 1
+
+
+def steps_until_reach_at(bee_row: int, bee_col: int, flower_row: int, flower_col: int,
+                         grid: int) -> int:
+    """`steps_until_reach` for one bee and one flower, in scalar form: these three serve the
+    policies that act for one bee (bee_sim.policies, bee_retask.features);
+    tests/test_kernels.py checks each against its array form on every cell."""
+    rows = abs(bee_row - flower_row)
+    d = (flower_col - bee_col) % grid
+    if rows == 0:
+        return 0 if d <= 1 or d == grid - 1 else d - 1
+    return d if rows == 1 else -1
