@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from bee_retask.config import RetaskNetConfig
-from bee_retask.features import DIM, eligible_pairs, pair_features
+from bee_retask.features import DIM, eligible_features
 from bee_sim.config import Config, shipped_dirs
 from bee_sim.config import from_record as world_from_record
 from bee_sim.core import HARVEST, Observation
@@ -189,11 +189,8 @@ class OnnxPolicy:
             goal_noise, action_noise = self._zeros(A, k)
         claims, eligible, pairs = None, None, self._no_pairs
         if obs.orphan_mask.any():
-            eligible = eligible_pairs(obs)
+            eligible, pairs = eligible_features(obs, self.world, self.rc)
             claims = np.zeros(eligible.shape, dtype=np.float64)
-            if eligible.any():
-                feats, _ = pair_features(obs, self.world, self.rc)
-                pairs = feats[eligible]
         sess = self.sess if A > 1 else self._one_bee(K)
         actions, _, p = sess.run(self.outputs, {
             "bee": bee, "tasks": tasks, "task_mask": task_mask, "action_mask": action_mask,

@@ -21,7 +21,7 @@ from bee_sim.config import Config
 from bee_sim.core import Observation
 from bee_sim.core.features import BeeFeature as Bee
 from bee_sim.core.features import FlowerFeature as Fl
-from bee_sim.core.reach import column_gap, steps_until_reach
+from bee_sim.core.reach import column_gap, column_gap_at, steps_until_reach, steps_until_reach_at
 
 from .config import RetaskNetConfig
 
@@ -38,14 +38,13 @@ def pair_features(obs: Observation, world: Config,
                   rc: RetaskNetConfig) -> tuple[np.ndarray, np.ndarray]:
     """-> features (B, N, O, DIM) float32, eligible (B, N, O) bool.
 
-    Written into one float32 array, column by column: an agent calls this for its one bee
-    each step with orphans, where each numpy call's overhead, not its arithmetic, is the
-    cost. Every value is computed in float64 and cast once, as by `astype(np.float32)`."""
+    Written into one float32 array, column by column: each numpy call's overhead, not its
+    arithmetic, is the cost at the sizes here. Every value is computed in float64 and cast
+    once, as by `astype(np.float32)`."""
     g = world.env.grid
     g1 = g - 1
-    bee, orph, tasks = obs.bee, obs.orphans, obs.tasks
+    bee, orph = obs.bee, obs.orphans
     B, N, O, _ = orph.shape
-    K = tasks.shape[2]
     feats = np.empty((B, N, O, DIM), np.float32)
     feats[..., SLICES["bee"]] = bee[..., BEE_COLUMNS][:, :, None]
     feats[..., SLICES["flower"]] = orph
@@ -60,7 +59,74 @@ def pair_features(obs: Observation, world: Config,
     steps = steps_until_reach(row, col, f_row, f_col, g)
     detour = np.where(steps >= 0, steps, rc.unreachable_detour * g)
     feats[..., s_path] = np.exp(-detour / rc.path_scale)
+    feats[..., SLICES["context"]] = _context(obs, world, rc)[:, :, None]
+    return feats, eligible_pairs(obs)
 
+
+def eligible_features(obs: Observation, world: Config,
+                      rc: RetaskNetConfig) -> tuple[np.ndarray, np.ndarray]:
+    """-> eligible (B, N, O) bool, and the features of the eligible pairs (P, DIM) float32:
+    `pair_features(...)[0][eligible]`, what the retasking network scores.
+
+    For one bee (an agent process, each step with orphans) only its eligible pairs are
+    computed, the path features in Python: the same float32 values for about half the time
+    (issue 12; tests/test_retask_net.py checks they agree)."""
+    if obs.bee.shape[0] * obs.bee.shape[1] != 1:
+        feats, eligible = pair_features(obs, world, rc)
+        return eligible, feats[eligible]
+    eligible = np.zeros(obs.orphan_mask.shape, bool)
+    task_mask = obs.task_mask[0, 0]
+    alive, room = obs.bee[0, 0, Bee.TERMINATED] < 0.5, task_mask.sum() < task_mask.shape[0]
+    at = np.flatnonzero(obs.orphan_mask[0, 0] > 0) if alive and room else np.zeros(0, np.int64)
+    eligible[0, 0, at] = True
+    feats = np.empty((at.size, DIM), np.float32)
+    if not at.size:
+        return eligible, feats
+    g = world.env.grid
+    g1 = g - 1
+    orph = obs.orphans[0, 0, at]
+    feats[:, SLICES["bee"]] = obs.bee[0, 0, BEE_COLUMNS]
+    feats[:, SLICES["flower"]] = orph
+    row, col = np.rint(obs.bee[0, 0, [Bee.Y, Bee.X]] * g1).astype(np.int64).tolist()
+    f_cell = np.rint(orph[:, [Fl.Y, Fl.X]] * g1).astype(np.int64)
+    d_norm, detour = [], []
+    for f_row, f_col in f_cell.tolist():
+        d_norm.append((column_gap_at(col, f_col, g) + abs(row - f_row)) / g)
+        steps = steps_until_reach_at(row, col, f_row, f_col, g)
+        detour.append(steps if steps >= 0 else rc.unreachable_detour * g)
+    dn, theta, sp = range(SLICES["path"].start, SLICES["path"].stop)
+    feats[:, dn] = d_norm
+    # the transcendental ones with numpy's own functions, as pair_features: the same bits
+    feats[:, theta] = np.arctan2(np.abs(f_cell[:, 0] - row), (f_cell[:, 1] - col) % g) / (
+        np.pi / 2)
+    feats[:, sp] = np.exp(-np.asarray(detour, np.float64) / rc.path_scale)
+    feats[:, SLICES["context"]] = _context_one(obs, world, rc)
+    return eligible, feats
+
+
+def _context_one(obs: Observation, world: Config, rc: RetaskNetConfig) -> list[float]:
+    """`_context` of one bee, counted in Python; the thresholds are compared in float32 and
+    the urgencies summed by numpy, as the array form does."""
+    tasks = obs.tasks[0, 0]
+    K = tasks.shape[0]
+    open_ = (obs.task_mask[0, 0] > 0) & (tasks[:, Fl.HARVESTED] < 0.5)
+    at = np.flatnonzero(open_)
+    n_open = at.size
+    u_sum = float(np.where(open_, tasks[:, Fl.URGENCY], 0.0).sum())
+    urgent = float(np.float32(rc.urgent_above))
+    high = float(np.float32(max(world.flowers.priorities)))
+    n_urgent = n_high = 0
+    for u, pr in tasks[at][:, [Fl.URGENCY, Fl.PRIORITY]].tolist():
+        n_urgent += u >= urgent
+        n_high += pr >= high
+    w = n_open + 0.5 * n_urgent + 0.3 * n_high
+    return [n_open / K, u_sum / max(n_open, 1), w / K, 1.0 - float(obs.bee[0, 0, Bee.LOAD])]
+
+
+def _context(obs: Observation, world: Config, rc: RetaskNetConfig) -> np.ndarray:
+    """(B, N, 4) float32: each bee's context features [|T_i|; u_bar_i; w_i; c_i]."""
+    tasks = obs.tasks
+    K = tasks.shape[2]
     open_ = (obs.task_mask > 0) & (tasks[..., Fl.HARVESTED] < 0.5)
     n_open = open_.sum(-1)
     urgency = tasks[..., Fl.URGENCY]
@@ -68,12 +134,13 @@ def pair_features(obs: Observation, world: Config,
     n_urgent = (open_ & (urgency >= rc.urgent_above)).sum(-1)
     n_high = (open_ & (tasks[..., Fl.PRIORITY] >= max(world.flowers.priorities))).sum(-1)
     w = n_open + 0.5 * n_urgent + 0.3 * n_high
-    tasks_open, urgency_mean, workload, capacity = range(SLICES["context"].start, DIM)
-    feats[..., tasks_open] = (n_open / K)[..., None]
-    feats[..., urgency_mean] = u_bar[..., None]
-    feats[..., workload] = (w / K)[..., None]
-    feats[..., capacity] = (1.0 - bee[..., Bee.LOAD])[..., None]
-    return feats, eligible_pairs(obs)
+    ctx = np.empty((*n_open.shape, CONTEXT_DIM), np.float32)
+    tasks_open, urgency_mean, workload, capacity = range(CONTEXT_DIM)
+    ctx[..., tasks_open] = n_open / K
+    ctx[..., urgency_mean] = u_bar
+    ctx[..., workload] = w / K
+    ctx[..., capacity] = 1.0 - obs.bee[..., Bee.LOAD]
+    return ctx
 
 
 def eligible_pairs(obs: Observation) -> np.ndarray:

@@ -17,7 +17,7 @@ from bee_sim.core import Observation
 
 from .attention import MHA
 from .config import RetaskNetConfig
-from .features import DIM, SLICES, eligible_pairs, pair_features
+from .features import DIM, SLICES, eligible_features
 
 
 def _mlp(n_in: int, d: int) -> nn.Sequential:
@@ -55,10 +55,8 @@ def claim_scores(net: RetaskNet, obs: Observation, world: Config,
     `net` may be anything with the RetaskNet's p_adopt (the policy's traced one)."""
     if not obs.orphan_mask.any():
         return None
-    eligible = eligible_pairs(obs)
+    eligible, feats = eligible_features(obs, world, rc)
     out = np.zeros(eligible.shape, dtype=np.float64)
-    if eligible.any():   # the features and the network only where some pair may be claimed
-        feats, _ = pair_features(obs, world, rc)
-        p = net.p_adopt(torch.from_numpy(feats[eligible])).double().numpy()
-        out[eligible] = p
+    if feats.shape[0]:   # the network only where some pair may be claimed
+        out[eligible] = net.p_adopt(torch.from_numpy(feats)).double().numpy()
     return out

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from conftest import one_bee_slices
 
 from bee_agents.config import load_learner_config
-from bee_retask.features import DIM, SLICES, pair_features
+from bee_retask.features import DIM, SLICES, eligible_features, pair_features
 from bee_retask.net import build, claim_scores
 from bee_retask.train import counterfactual_labels, fit
 from bee_sim.core.features import BeeFeature, FlowerFeature
@@ -38,6 +39,30 @@ def test_pair_features():
     assert ((path[..., 2] > 0) & (path[..., 2] <= 1)).all()    # s_path = exp(-detour / 5)
     reach = obs.orphans[..., FlowerFeature.IN_REACH] > 0
     assert np.allclose(path[..., 2][reach & elig], 1.0)        # in reach now: no detour
+
+
+def test_one_bees_eligible_features_are_the_batch_ones_bit_for_bit():
+    """An agent computes its own pairs' features (eligible_features, one bee); learning and
+    the batched env compute everyone's (pair_features). The retasking network must see the
+    same float32 values, or its claims would differ between the service and the study."""
+    from bee_sim.core import World, generate
+    from bee_sim.policies import make_policy
+    for extra in ([], ["retask_net.unreachable_detour=3", "retask_net.path_scale=2.5",
+                       "retask_net.urgent_above=0.7"]):
+        cfg = load_learner_config("default", extra)
+        world = World(cfg.world, [generate(cfg.world, s) for s in range(2)])
+        greedy, pairs = make_policy("greedy", cfg.world), 0
+        while world.t < min(world.horizon, 300):
+            if world.obs.orphan_mask.any():
+                for one in one_bee_slices(world.obs):
+                    feats, eligible = pair_features(one, cfg.world, cfg.retask_net)
+                    got_eligible, got = eligible_features(one, cfg.world, cfg.retask_net)
+                    assert (got_eligible == eligible).all()
+                    assert got.shape == feats[eligible].shape and got.dtype == np.float32
+                    assert (got.view(np.int32) == feats[eligible].view(np.int32)).all()
+                    pairs += got.shape[0]
+            world.step(*greedy.act(world.obs))
+        assert pairs > 1000, pairs
 
 
 def test_learns_a_synthetic_adoption_rule():
