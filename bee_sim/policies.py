@@ -143,9 +143,10 @@ class GreedyPolicy:
         return np.full((1, 1), action, np.int64), self._claims_one(obs, bee)
 
     def _claims_one(self, obs: Observation, bee: list[float]) -> np.ndarray | None:
-        listed = np.flatnonzero(obs.orphan_mask[0, 0] > 0)
-        if not listed.size:
+        mask = obs.orphan_mask[0, 0]
+        if not mask.any():
             return None
+        listed = np.flatnonzero(mask > 0)
         claims = np.zeros(obs.orphan_mask.shape, np.float64)
         task_mask = obs.task_mask[0, 0]
         if bee[Bee.TERMINATED] != 0 or task_mask.sum() >= task_mask.shape[0]:
