@@ -15,6 +15,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from bee_sim.config import Config
@@ -89,19 +91,29 @@ def eligible_features(obs: Observation, world: Config,
     feats[:, SLICES["flower"]] = orph
     row, col = np.rint(obs.bee[0, 0, [Bee.Y, Bee.X]] * g1).astype(np.int64).tolist()
     f_cell = np.rint(orph[:, [Fl.Y, Fl.X]] * g1).astype(np.int64)
-    d_norm, detour = [], []
+    theta, s_path, s_never = _path_tables(g, rc.path_scale, rc.unreachable_detour)
+    path = []
     for f_row, f_col in f_cell.tolist():
-        d_norm.append((column_gap_at(col, f_col, g) + abs(row - f_row)) / g)
         steps = steps_until_reach_at(row, col, f_row, f_col, g)
-        detour.append(steps if steps >= 0 else rc.unreachable_detour * g)
-    dn, theta, sp = range(SLICES["path"].start, SLICES["path"].stop)
-    feats[:, dn] = d_norm
-    # the transcendental ones with numpy's own functions, as pair_features: the same bits
-    feats[:, theta] = np.arctan2(np.abs(f_cell[:, 0] - row), (f_cell[:, 1] - col) % g) / (
-        np.pi / 2)
-    feats[:, sp] = np.exp(-np.asarray(detour, np.float64) / rc.path_scale)
+        path.append(((column_gap_at(col, f_col, g) + abs(row - f_row)) / g,
+                     theta[abs(f_row - row)][(f_col - col) % g],
+                     s_path[steps] if steps >= 0 else s_never))
+    feats[:, SLICES["path"]] = path
     feats[:, SLICES["context"]] = _context_one(obs, world, rc)
     return eligible, feats
+
+
+@functools.cache
+def _path_tables(g: int, path_scale: float,
+                 unreachable_detour: float) -> tuple[list[list[float]], list[float], float]:
+    """theta by (row gap, forward column gap) and s_path by forward steps (and for a row that
+    never reaches), for one grid: numpy's own arctan2 and exp on the same float64 inputs as
+    pair_features, elementwise, so a look-up is the same bits as computing it there."""
+    rows, cols = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+    theta = np.arctan2(rows, cols) / (np.pi / 2)
+    detours = np.array([*range(g), unreachable_detour * g], np.float64)
+    s_path = np.exp(-detours / path_scale).tolist()
+    return theta.tolist(), s_path[:g], s_path[g]
 
 
 def _context_one(obs: Observation, world: Config, rc: RetaskNetConfig) -> list[float]:
