@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -30,6 +31,7 @@ from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.ros import topics
+from bee_sim.ros.node_util import PeerLiveliness
 from bee_sim.ros.recording import read_recording
 from bee_sim.ros.world_node import bees_per_process
 
@@ -195,6 +197,21 @@ exec {shutil.which("ros2")} "$@"
     expected = in_process("tiny", 3)
     np.testing.assert_array_equal(np.array(result["actions"]), expected.actions)
     assert result["score"] == expected.score.to_dict()
+
+
+def test_a_lapsed_lease_is_not_a_gone_world_while_the_world_still_sends():
+    """On a busy machine the world's 1 s liveliness lease can lapse while it still steps:
+    agents and the retask node leave only when it is also silent (one left a stepping world
+    once, with three worlds on two cores)."""
+    world = PeerLiveliness(grace=0.05)
+    world.on_change(SimpleNamespace(alive_count=1))
+    world.on_change(SimpleNamespace(alive_count=0))
+    time.sleep(0.1)
+    assert world.gone                  # the lease lapsed over a grace ago
+    assert not world.left(silent=0.01)  # but the world was heard a moment ago
+    assert world.left(silent=0.1)
+    world.on_change(SimpleNamespace(alive_count=1))
+    assert not world.gone and not world.left(silent=10.0)
 
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):

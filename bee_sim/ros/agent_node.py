@@ -328,8 +328,9 @@ def _play(nodes: list[AgentNode], who: str, args: argparse.Namespace) -> int:
         live = [n for n in nodes if n.ended is None]
         if not live:
             return False
-        silent = time.monotonic() - max(n.last_heard for n in live)
-        return any(n.world.gone for n in live) or (
+        now = time.monotonic()
+        silent = now - max(n.last_heard for n in live)
+        return any(n.world.left(now - n.last_heard) for n in live) or (
             any(n.last_step >= 0 for n in live) and silent > args.world_timeout)
 
     code = follow_world(nodes, who, world_gone,

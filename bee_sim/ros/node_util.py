@@ -147,6 +147,12 @@ class PeerLiveliness:
     def gone(self) -> bool:
         return self.lost_since is not None and time.monotonic() - self.lost_since > self.grace
 
+    def left(self, silent: float) -> bool:
+        """Gone, and nothing heard from the peer for `silent` > 1.5 graces. Liveliness alone
+        is not enough: on a busy machine a lease can lapse while the peer still sends (three
+        worlds on two cores: an agent left a world that was still stepping)."""
+        return self.gone and silent > 1.5 * self.grace
+
 
 def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callable[[], bool],
                  startup_timeout: float, tick: float = 0.05,

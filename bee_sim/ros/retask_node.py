@@ -212,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def world_gone() -> bool:
             silent = time.monotonic() - node.world_last_seen
-            return node.world.gone or (node.started and silent > args.world_timeout)
+            return node.world.left(silent) or (node.started and silent > args.world_timeout)
         return follow_world(node, "retask", world_gone, joined=lambda: node.joined,
                             startup_timeout=args.startup_timeout, on_tick=node.tick)
 
