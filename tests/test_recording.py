@@ -117,7 +117,7 @@ def test_plain_mcap_readers_see_a_rosbag2_style_file(recorded):
 def test_qos_yaml_is_rosbag2s_and_reads_back():
     (profile,) = yaml.safe_load(qos_to_yaml(topics.LOCKSTEP))
     assert profile == {
-        "history": "keep_last", "depth": 10, "reliability": "reliable",
+        "history": "keep_last", "depth": 100, "reliability": "reliable",
         "durability": "volatile", "deadline": {"sec": 9223372036, "nsec": 854775807},
         "lifespan": {"sec": 9223372036, "nsec": 854775807}, "liveliness": "automatic",
         "liveliness_lease_duration": {"sec": 1, "nsec": 0},
@@ -343,12 +343,12 @@ def test_replay_publishes_every_step_record(recorded, monkeypatch, rate):
 
 
 def test_replay_at_rate_0_delivers_every_message(cfg, tmp_path, monkeypatch):
-    """A 200-step run (about 700 messages, 200 on each observation topic, whose contract
-    queue keeps 10) played as fast as possible, to a subscriber with the contract's own
+    """A 300-step run (about 1,000 messages, 300 on each observation topic, whose contract
+    queue keeps 100) played as fast as possible, to a subscriber with the contract's own
     QoS on every topic: it receives every message of each, in order (replay before it paced
     on acknowledgements delivered about half)."""
     bag = tmp_path / "long"
-    counts, _ = record_episode(bag, cfg.replace(**{"env.horizon": 200}))
+    counts, _ = record_episode(bag, cfg.replace(**{"env.horizon": 300}))
     got, code, err = _listen(bag, {t: contract_topic(t).qos for t in counts}, counts,
                              "--rate", "0", monkeypatch=monkeypatch)
     assert code == 0, err
@@ -356,7 +356,7 @@ def test_replay_at_rate_0_delivers_every_message(cfg, tmp_path, monkeypatch):
     steps = [m.step for m in got[topics.STEPS.name]]
     assert steps == list(range(len(steps)))
     observed = [m.step for m in got[topics.observation(0).name]]
-    assert observed == sorted(observed) and len(observed) > 10 * topics.LOCKSTEP.depth
+    assert observed == sorted(observed) and len(observed) > 2 * topics.LOCKSTEP.depth
     assert f"published {sum(counts.values())} messages" in err
     assert "warning" not in err
 

@@ -29,7 +29,10 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# a reader's history holds every writer's samples: deep enough that a flood of forged ones
+# (thousands a second, tests/test_service_trust.py) does not push the world's out before it
+# is taken (Faults, "Other writers on a shared topic")
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE,
                       liveliness=LivelinessPolicy.AUTOMATIC,
