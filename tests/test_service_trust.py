@@ -105,8 +105,11 @@ def test_forged_actions_claims_and_observations_are_rejected_and_change_nothing(
     attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, "15"], env=env,
                                 stdout=subprocess.PIPE, text=True)
     try:
+        # the flood (thousands of forged samples a second, a 2.4 MB claim every 2 s) can hold
+        # a process of a loaded machine past the default 2 s step timeout (twice in fresh-clone
+        # CI runs, never here): what is checked is that nothing forged is applied, not speed
         proc, summary = _world(tmp_path, "w", "--config", "tiny", "--seed", "3", "--horizon",
-                               "1500", env=env)
+                               "1500", "--step-timeout", "10", env=env)
         _, stderr = proc.communicate(timeout=180)
         assert proc.returncode == 0, stderr[-3000:]
     finally:
