@@ -76,11 +76,8 @@ def eligible_features(obs: Observation, world: Config,
     if obs.bee.shape[0] * obs.bee.shape[1] != 1:
         feats, eligible = pair_features(obs, world, rc)
         return eligible, feats[eligible]
-    eligible = np.zeros(obs.orphan_mask.shape, bool)
-    task_mask = obs.task_mask[0, 0]
-    alive, room = obs.bee[0, 0, Bee.TERMINATED] < 0.5, task_mask.sum() < task_mask.shape[0]
-    at = np.flatnonzero(obs.orphan_mask[0, 0] > 0) if alive and room else np.zeros(0, np.int64)
-    eligible[0, 0, at] = True
+    eligible = eligible_pairs(obs)
+    at = np.flatnonzero(eligible[0, 0])
     feats = np.empty((at.size, DIM), np.float32)
     if not at.size:
         return eligible, feats

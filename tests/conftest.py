@@ -47,15 +47,18 @@ def cfg_with(cfg: Config, **dotted) -> Config:
     return cfg.replace(**dotted)
 
 
+def one_bee(obs: Observation, b: int, i: int) -> Observation:
+    """Bee i of scenario b's observation as an agent process has it: a (1, 1, ...) batch."""
+    return type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
+                        for k, v in vars(obs).items()})
+
+
 def one_bee_slices(obs: Observation):
-    """Each bee's observation as an agent process has it: a (1, 1, ...) batch."""
+    """one_bee of every bee."""
     B, N = obs.bee.shape[:2]
     for b in range(B):
         for i in range(N):
-            yield Observation(**{name: getattr(obs, name)[b:b + 1, i:i + 1]
-                                 for name in ("bee", "tasks", "task_mask", "orphans",
-                                              "orphan_mask", "action_mask", "task_ids")},
-                              orphan_ids=obs.orphan_ids[b:b + 1])
+            yield one_bee(obs, b, i)
 
 
 # Which tests belong to which tier: a whole file, or one test of it.

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import one_bee
 
 from bee_agents import ddqn, pg
 from bee_agents.acting import LearnedPolicy
@@ -293,8 +294,7 @@ def test_save_load_gives_identical_actions(cfg, tmp_path, algo, dtype):
             assert np.array_equal(live.act(obs)[0], a1)
         # each bee's own slice gives that bee's action (the ROS 2 agent process)
         for b, i in ((0, 2), (1, 0), (1, cfg.world.env.bees - 1)):
-            one = type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
-                               for k, v in vars(obs).items()})
+            one = one_bee(obs, b, i)
             assert p1.act(one)[0][0, 0] == a1[b, i]
         obs, *_ = env.step(a1, c1)
     # DDQN acts by its argmax whatever the seed; PG samples, and the seed picks the draws

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import one_bee
 
 from bee_agents import ddqn
 from bee_agents.acting import LearnedPolicy, TraceCache
@@ -76,10 +77,6 @@ def _observations(cfg, seeds):
         obs, _, _, done, _ = env.step(a)
 
 
-def _slice(obs, b, i):
-    return type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
-                        for k, v in vars(obs).items()})
-
 
 def _same(got, want):
     (a1, c1), (a2, c2) = got, want
@@ -106,7 +103,7 @@ def test_fast_acting_gives_the_plain_actions_and_claims(algo, dims):
         assert _same(eager.act(obs), want)   # batched: blocks and claim skipping, untraced
         for b in range(obs.bee.shape[0]):
             for i in range(obs.bee.shape[1]):
-                one = _slice(obs, b, i)
+                one = one_bee(obs, b, i)
                 ref = _reference(agent, retask, one, cfg)[1:]
                 assert _same(fast.act(one), ref) and _same(eager.act(one), ref)
                 claimed += ref[1] is not None and bool(ref[1].any())

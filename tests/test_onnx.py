@@ -22,6 +22,8 @@ import pytest
 
 pytest.importorskip("onnxruntime")
 
+from conftest import one_bee
+
 from bee_agents.config import default_checkpoint
 from bee_agents.onnx_policy import (
     OnnxPolicyError,
@@ -75,10 +77,6 @@ def _torch_policy(algo: str, act: str, cfg, seed: int):
     return policy
 
 
-def _slice(obs, b: int, i: int):
-    return type(obs)(**{k: (v[b:b + 1, i:i + 1] if k != "orphan_ids" else v[b:b + 1])
-                        for k, v in vars(obs).items()})
-
 
 def _same(got, want, threshold: float, where: str) -> None:
     (a, c), (a_ref, c_ref) = got, want
@@ -114,7 +112,7 @@ def test_onnx_acts_as_torch_on_recorded_episodes(cfg, exported, one_thread, algo
         if t % EVERY == 0 or (claims is not None and t % 2 == 0):
             for b in range(world.B):
                 for i in range(world.N):
-                    one = _slice(obs, b, i)
+                    one = one_bee(obs, b, i)
                     _same(onnx.act(one), ref.act(one), th, f"{algo}/{act} t={t} bee {b},{i}")
                     slices += 1
         world.step(*want)
