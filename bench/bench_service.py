@@ -527,15 +527,11 @@ def main() -> None:
         nm, _ = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
                         domain[len(kinds)], tmp)
         if args.realtime_steps:
-            rt, _ = service("realtime_learned", ["ros2", "run", "bee_sim", "world",
-                                                 "--no-record", "--quiet", "--seed",
-                                                 str(args.seed), "--horizon",
-                                                 str(args.realtime_steps), "--rate",
-                                                 str(args.rate), "--policy", "hdrl"],
-                            domain[len(kinds) + 1], tmp)
-            commands["realtime_learned"] = (f"ros2 run bee_sim world --no-record --quiet --seed "
-                                            f"{args.seed} --horizon {args.realtime_steps} "
-                                            f"--rate {args.rate} --policy hdrl")
+            realtime = ["ros2", "run", "bee_sim", "world", "--no-record", "--quiet", "--seed",
+                        str(args.seed), "--horizon", str(args.realtime_steps), "--rate",
+                        str(args.rate), "--policy", "hdrl"]
+            rt, _ = service("realtime_learned", realtime, domain[len(kinds) + 1], tmp)
+            commands["realtime_learned"] = " ".join(realtime)
     for rounds in runs.values():  # the median of each figure over the rounds
         result.update({k: round(float(np.median([x[k] for x in rounds])), 3)
                        for k in rounds[0]})
