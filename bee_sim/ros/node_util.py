@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import os
 import signal
@@ -17,6 +18,7 @@ from rclpy.experimental import EventsExecutor
 from .discovery import default_transport
 
 TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
+LEAVE_GAP_S = 0.05  # leaving mid-episode: the pause after each DDS entity's goodbye
 
 
 def init_ros(args: list[str] | None = None, **kwargs) -> None:
@@ -69,6 +71,45 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     timer.daemon = True
     timer.start()
     faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
+
+
+def leave_quietly(nodes: list, threads: list[int]) -> None:
+    """Leave a world that plays on without taking the CPU its bees decide on.
+
+    An agent whose bee failed tears down mid-episode. All at once, its teardown (its own, and
+    every peer's handling of the goodbyes of its two dozen DDS endpoints) made the next step's
+    actions late at `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures,
+    0 when the process did not exit (docs/ros.md). So its threads drop to SCHED_IDLE, and its
+    publishers, subscriptions and services go one at a time, LEAVE_GAP_S apart (about 1 s in
+    all); destroy_node does the rest. exit_within's timers, made before, keep their priority
+    and still end a teardown that starves."""
+    idle_priority(threads)
+    for node in nodes:
+        keep = getattr(node, "_parameter_event_publisher", None)  # destroy_node drops it
+        goodbyes = ([(node.destroy_publisher, p) for p in node.publishers if p is not keep]
+                    + [(node.destroy_subscription, s) for s in node.subscriptions]
+                    + [(node.destroy_service, s) for s in node.services])
+        for destroy, entity in goodbyes:
+            destroy(entity)
+            time.sleep(LEAVE_GAP_S)
+
+
+def own_threads() -> list[int]:
+    """The kernel ids of this process's threads, its DDS threads among them."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # not Linux
+        return [threading.get_native_id()]
+
+
+def idle_priority(threads: list[int]) -> None:
+    """SCHED_IDLE for these threads (a thread made later inherits its maker's policy)."""
+    for tid in threads:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        except (OSError, AttributeError):  # gone already, or no SCHED_IDLE here
+            with contextlib.suppress(OSError, AttributeError):
+                os.setpriority(os.PRIO_PROCESS, tid, 19)
 
 
 class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts():`
@@ -165,12 +206,14 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
     executor = make_executor(*nodes)
     started = time.monotonic()
     code = 0
+    mid_episode = False  # done while the world plays on
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=tick)
             if on_tick is not None:
                 on_tick()
             if done():
+                mid_episode = True
                 break
             if world_gone():
                 log(who, "the world is gone; exiting")
@@ -180,7 +223,10 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                 code = 1
                 break
     finally:
+        threads = own_threads()
         exit_within(TEARDOWN_S, max(code, *(getattr(n, "exit_code", 0) for n in nodes)), who)
+        if mid_episode:
+            leave_quietly(nodes, threads)
         for n in nodes:
             n.destroy_node()
     return code
