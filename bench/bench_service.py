@@ -27,7 +27,7 @@ meet), else each kind in a domain of its own that this bench picks:
 2. service_no_markers, once: the world with `bee_sim.ros.markers.grid_markers` patched, in
    this bench's launcher only, to return an empty MarkerArray: what the markers cost.
 3. realtime_learned (`--realtime-steps`, default 2000; 0 skips it): the world at `--rate`
-   (default 50 Hz) with hdrl agents; its late actions.
+   (default 50 Hz) with hdrl agents; its late actions, and the steps they were late at.
 
 `--learned-against FILE` adds a fourth run to each round, service_learned_against: hdrl
 agents acting from FILE (another export of the policy, an older one for instance), and
@@ -413,6 +413,7 @@ def service(prefix: str, argv: list[str], domain: int, tmp: Path) -> tuple[dict,
     out[f"{prefix}_untimed_ms_per_step"] = round(
         1000 * (wall - sum(result["step_seconds"])) / steps, 3)
     out[f"{prefix}_late_actions"] = result["late_actions"]
+    out[f"{prefix}_late_steps"] = sorted({t for t, _ in result["late_at"]})  # when, for a cause
     out[f"{prefix}_failures"] = result["score"]["failures"]
     out[f"{prefix}_agent_processes"] = sum(r == "agents" for r in window.who.values())
     out.update(window.memory(f"{prefix}_agent", "agents"))

@@ -163,6 +163,8 @@ def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
         assert score["failures_lost"] == 1 and score["failures_stochastic"] == 0
         assert score["orphans"] > 0 and score["steps"] == 400
         assert score["orphans_adopted"] > 0
+        late = result["late_at"]   # the killed agent's steps until the world noticed, no other
+        assert len(late) == result["late_actions"] > 0 and {b for _, b in late} == {1}, late
         time.sleep(1.0)
         assert not [p for p in children_of(proc.pid) if alive(p)], "stray processes"
     finally:

@@ -53,7 +53,7 @@ class Lockstep:
         self.republish = republish  # a message sent again: not recorded twice
         self.signer = signer
         self.observations = ObservationsOut(world.obs, signer.c.run)  # as bytes (wire)
-        self.late = 0
+        self.late_at: list[tuple[int, int]] = []  # (step, bee) of every late action
         self.lost: list[int] = []  # bees lost to a silent agent: the episode is not complete
         self.orphans_step = -1     # the stamp of the orphan list last published
         self._listed: list[int] | None = None
@@ -62,6 +62,10 @@ class Lockstep:
         self.adopted: list[tuple[int, int, int]] = []  # (step, bee, flower)
         self.unsent: StepRecord | None = None  # the last step's record, out with the next step
         self.step_seconds: list[float] = []  # observations out to step applied, per step
+
+    @property
+    def late(self) -> int:
+        return len(self.late_at)
 
     def rehearse(self) -> None:
         """Play a copy of the scenario in process, greedy acting, through its first adoption,
@@ -161,7 +165,7 @@ class Lockstep:
                 if claimed:
                     claimers.append(i)
             else:
-                self.late += 1  # missed the deadline: does nothing this step
+                self.late_at.append((t, i))  # missed the deadline: does nothing this step
         return acts, claimers
 
     def apply_step(self, executor, acts: np.ndarray, claimers: list[int]) -> StepResult:
@@ -240,6 +244,7 @@ class Lockstep:
                            orphans_step=max(self.orphans_step, 0)), bee))
 
     def played(self) -> dict[str, Any]:
-        """What was played: every bee's action per step, the adoptions, the step times."""
+        """What was played: every bee's action per step, the adoptions, the step times, and
+        which bees were late at which steps."""
         return {"actions": self.applied, "adoptions": self.adopted,
-                "step_seconds": self.step_seconds}
+                "step_seconds": self.step_seconds, "late_at": self.late_at}
