@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from bee_retask.config import RetaskNetConfig
-from bee_retask.features import DIM, eligible_features
+from bee_retask.features import DIM, eligible_features, warm_tables
 from bee_sim.config import Config, shipped_dirs
 from bee_sim.config import from_record as world_from_record
 from bee_sim.core import HARVEST, Observation
@@ -89,6 +89,25 @@ def _session(path: Path, threads: int, fixed: dict[str, int] | None = None):
     except Exception as exc:  # noqa: BLE001 - any file ONNX Runtime cannot load is one line
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise OnnxPolicyError(f"ONNX policy {path}: unreadable ({first[:200]})") from None
+
+
+def _warmed(sess):
+    """A session of fixed sizes, run once without pairs and once with one. ONNX Runtime's
+    first run of a graph, and of its retasking branch, allocates and costs about 1 ms more
+    than the next: warmed, that is an agent's start-up, not its first step's or its first
+    failure's (where every agent meets it at once, docs/ros.md)."""
+    feeds = {}
+    for i in sess.get_inputs():
+        shape = [0 if isinstance(d, str) else d for d in i.shape]   # the free P: no pairs
+        feeds[i.name] = np.zeros(shape, _DTYPES[i.type])
+    outputs = [o.name for o in sess.get_outputs()]
+    sess.run(outputs, feeds)
+    feeds["pairs"] = np.zeros((1, *feeds["pairs"].shape[1:]), np.float32)
+    sess.run(outputs, feeds)
+    return sess
+
+
+_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, "tensor(bool)": np.bool_}
 
 
 def read_record(sess, path: Path) -> dict[str, Any]:
@@ -155,6 +174,7 @@ class OnnxPolicy:
         self.threads = threads
         self._one: Any = None  # the session for one bee (an agent's), its sizes fixed
         self._one_bee(world.env.max_tasks)
+        warm_tables(world, self.rc)
         self.reset(0)
         self._count = counters(N_GOALS)
         self._no_pairs = np.zeros((0, DIM), np.float32)
@@ -204,7 +224,7 @@ class OnnxPolicy:
     def _one_bee(self, K: int):
         if self._one is None or self._one[0] != K:
             fixed = {"A": 1, "K": K, "n_actions": HARVEST + K}
-            self._one = (K, _session(self.path, self.threads, fixed))
+            self._one = (K, _warmed(_session(self.path, self.threads, fixed)))
         return self._one[1]
 
     def _filled(self, task_mask: np.ndarray) -> np.ndarray | None:

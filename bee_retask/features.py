@@ -100,6 +100,12 @@ def eligible_features(obs: Observation, world: Config,
     return eligible, feats
 
 
+def warm_tables(world: Config, rc: RetaskNetConfig) -> None:
+    """Make the world's path tables now (about 0.4 ms): at an agent's start, not at its
+    first orphan, a step every agent meets at once."""
+    _path_tables(world.env.grid, rc.path_scale, rc.unreachable_detour)
+
+
 @functools.cache
 def _path_tables(g: int, path_scale: float,
                  unreachable_detour: float) -> tuple[list[list[float]], list[float], float]:
