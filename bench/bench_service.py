@@ -533,8 +533,9 @@ def main() -> None:
                         str(args.rate), "--policy", "hdrl"]
             rt, _ = service("realtime_learned", realtime, domain[len(kinds) + 1], tmp)
             commands["realtime_learned"] = " ".join(realtime)
-    for rounds in runs.values():  # the median of each figure over the rounds
-        result.update({k: round(float(np.median([x[k] for x in rounds])), 3)
+    for rounds in runs.values():  # the median of each figure over the rounds; lists by round
+        result.update({k: [x[k] for x in rounds] if isinstance(rounds[0][k], list)
+                       else round(float(np.median([x[k] for x in rounds])), 3)
                        for k in rounds[0]})
     result.update(nm)
     paired = [{"service_over_pingpong_steps_per_s": s["service_steps_per_s"]
