@@ -336,7 +336,8 @@ def _play(nodes: list[AgentNode], who: str, args: argparse.Namespace) -> int:
     code = follow_world(nodes, who, world_gone,
                         joined=lambda: all(n.policy is not None for n in nodes),
                         startup_timeout=args.startup_timeout,
-                        done=lambda: all(n.ended is not None for n in nodes))
+                        done=lambda: all(n.ended is not None for n in nodes),
+                        quietly=lambda: all(n.ended != _why(n.bee, "over") for n in nodes))
     for node in nodes:
         if node.ended is not None:
             counts = node.rejections

@@ -89,9 +89,12 @@ def leave_quietly(nodes: list, threads: list[int]) -> None:
         goodbyes = ([(node.destroy_publisher, p) for p in node.publishers if p is not keep]
                     + [(node.destroy_subscription, s) for s in node.subscriptions]
                     + [(node.destroy_service, s) for s in node.services])
-        for destroy, entity in goodbyes:
-            destroy(entity)
-            time.sleep(LEAVE_GAP_S)
+        try:
+            for destroy, entity in goodbyes:
+                destroy(entity)
+                time.sleep(LEAVE_GAP_S)
+        except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
+            return
 
 
 def own_threads() -> list[int]:
@@ -198,22 +201,24 @@ class PeerLiveliness:
 def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callable[[], bool],
                  startup_timeout: float, tick: float = 0.05,
                  on_tick: Callable[[], None] | None = None,
-                 done: Callable[[], bool] = lambda: False) -> int:
+                 done: Callable[[], bool] = lambda: False,
+                 quietly: Callable[[], bool] = lambda: False) -> int:
     """Spin a process that follows the world: exit 0 once the world is gone (or `done()`, the
     caller says why), 1 if it never came. Agents and the retask node leave by themselves;
-    nothing has to reap them. `node` may be a list: the nodes of several bees."""
+    nothing has to reap them. `node` may be a list: the nodes of several bees. A process
+    done while `quietly()` (its bees failed; the world plays on) leaves with leave_quietly."""
     nodes = node if isinstance(node, list) else [node]
     executor = make_executor(*nodes)
     started = time.monotonic()
     code = 0
-    mid_episode = False  # done while the world plays on
+    quiet = False
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=tick)
             if on_tick is not None:
                 on_tick()
             if done():
-                mid_episode = True
+                quiet = quietly()
                 break
             if world_gone():
                 log(who, "the world is gone; exiting")
@@ -225,7 +230,7 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
     finally:
         threads = own_threads()
         exit_within(TEARDOWN_S, max(code, *(getattr(n, "exit_code", 0) for n in nodes)), who)
-        if mid_episode:
+        if quiet:
             leave_quietly(nodes, threads)
         for n in nodes:
             n.destroy_node()
