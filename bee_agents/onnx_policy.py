@@ -91,6 +91,9 @@ def _session(path: Path, threads: int, fixed: dict[str, int] | None = None):
         raise OnnxPolicyError(f"ONNX policy {path}: unreadable ({first[:200]})") from None
 
 
+_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, "tensor(bool)": np.bool_}
+
+
 def _warmed(sess):
     """A session of fixed sizes, run once without pairs and once with one. ONNX Runtime's
     first run of a graph, and of its retasking branch, allocates and costs about 1 ms more
@@ -98,16 +101,13 @@ def _warmed(sess):
     failure's (where every agent meets it at once, docs/ros.md)."""
     feeds = {}
     for i in sess.get_inputs():
-        shape = [0 if isinstance(d, str) else d for d in i.shape]   # the free P: no pairs
+        shape = [d if isinstance(d, int) else 0 for d in i.shape]   # the free P: no pairs
         feeds[i.name] = np.zeros(shape, _DTYPES[i.type])
     outputs = [o.name for o in sess.get_outputs()]
     sess.run(outputs, feeds)
     feeds["pairs"] = np.zeros((1, *feeds["pairs"].shape[1:]), np.float32)
     sess.run(outputs, feeds)
     return sess
-
-
-_DTYPES = {"tensor(float)": np.float32, "tensor(double)": np.float64, "tensor(bool)": np.bool_}
 
 
 def read_record(sess, path: Path) -> dict[str, Any]:

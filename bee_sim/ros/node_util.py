@@ -80,8 +80,8 @@ def leave_quietly(nodes: list, threads: list[int]) -> None:
     every peer's handling of the goodbyes of its two dozen DDS endpoints) made the next step's
     actions late at `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures,
     0 when the process did not exit (docs/ros.md). So its threads drop to SCHED_IDLE, and its
-    publishers, subscriptions and services go one at a time, LEAVE_GAP_S apart (about 1 s in
-    all); destroy_node does the rest. exit_within's timers, made before, keep their priority
+    publishers, subscriptions and services go one at a time, LEAVE_GAP_S apart (about 1.2 s
+    in all); destroy_node does the rest. exit_within's timers, made before, keep their priority
     and still end a teardown that starves."""
     idle_priority(threads)
     for node in nodes:
