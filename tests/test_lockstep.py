@@ -11,7 +11,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 
-from bee_sim.ros.lockstep import Lockstep
+from bee_sim.ros.lockstep import Lockstep, when_late
 from bee_sim.ros.peers import Peers
 
 PERIOD = 0.02   # --rate 50
@@ -75,3 +75,11 @@ def test_every_hello_does_not_start_the_episode_while_a_bees_topics_are_unmatche
     start = time.monotonic()
     peers.wait(executor, 5.0, "", relatch=lambda: None, unmatched=lambda: unmatched)
     assert time.monotonic() - start < 1.0
+
+
+def test_the_summary_line_says_at_which_steps_actions_were_late():
+    assert when_late([]) == ""
+    assert when_late([(361, 2)]) == " (at step 361)"
+    assert when_late([(362, 4), (361, 2), (361, 5)]) == " (at steps 361, 362)"
+    many = [(t, 0) for t in range(10, 20)]
+    assert when_late(many, most=3) == " (at steps 10, 11, 12 and 7 more)"

@@ -41,6 +41,16 @@ from .settlement import ClaimSettlement
 from .validation import Inbox
 
 
+def when_late(late_at: list[tuple[int, int]], most: int = 6) -> str:
+    """The steps of the late actions, for the summary line: "" when there were none."""
+    steps = sorted({t for t, _ in late_at})
+    if not steps:
+        return ""
+    shown = ", ".join(map(str, steps[:most]))
+    more = f" and {len(steps) - most} more" if len(steps) > most else ""
+    return f" (at step{'s' if len(steps) > 1 else ''} {shown}{more})"
+
+
 class Lockstep:
     """Plays the world's episode with the agents; keeps what the summary JSON reports."""
 

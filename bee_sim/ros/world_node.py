@@ -44,7 +44,7 @@ from .auth import Credentials, RunKeys, Signer, remove_key_files, write_key_file
 from .bag import check_bag_path
 from .convert import action_reader, brief_msg, scenario_to_msg, summary_msg
 from .discovery import DiscoveryServer
-from .lockstep import Lockstep
+from .lockstep import Lockstep, when_late
 from .markers import Markers
 from .node_util import (
     TEARDOWN_S,
@@ -336,7 +336,8 @@ def _play(node: WorldNode, args: argparse.Namespace, children: Children, record:
     print(f"bee_sim world: seed {args.seed}, policy {args.policy}, {agents}, "
           f"{s.steps} steps in {wall:.1f} s ({s.steps / max(wall, 1e-9):.0f} steps/s)")
     print(s.summary())
-    print(f"service     {node.late} late actions, {node.rejected} rejected messages, "
+    print(f"service     {node.late} late actions{when_late(node.lockstep.late_at)}, "
+          f"{node.rejected} rejected messages, "
           f"{node.rejections.foreign} of other runs ignored")
     print(f"outcome     {result['outcome']}")
     if record is not None:
