@@ -400,3 +400,41 @@ def test_replay_errors_are_one_line(recorded, capsys):
     assert capsys.readouterr().err.strip() == f"replay: {path}: no topic /nope in the recording"
     assert replay_main.main([str(path), "--render", "out.png"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_a_ctrl_c_inside_a_write_waits_for_its_end_and_the_bag_keeps_every_message(tmp_path):
+    """The world records what it hears in its callbacks; a Ctrl-C that lands inside the MCAP
+    writer waits for the write's end (a held block), so the bag keeps the message and stays
+    whole, and the summary written after it is in it. Here SIGINT lands inside every write."""
+    bag = tmp_path / "bag"
+    interrupted = f"""
+import os, signal
+from pathlib import Path
+from bee_interfaces.msg import EpisodeSummary, StepRecord
+from bee_sim.ros import recording, topics
+from bee_sim.ros.node_util import interrupt_on_sigint_and_sigterm
+from bee_sim.ros.record_hook import RecordHook
+write = recording.McapOut.write
+def write_interrupted(self, *args, **kwargs):
+    os.kill(os.getpid(), signal.SIGINT)   # the handler runs at the next bytecode: in here
+    return write(self, *args, **kwargs)
+recording.McapOut.write = write_interrupted
+interrupt_on_sigint_and_sigterm()
+hook = RecordHook(Path({str(bag)!r}), 2)
+cut = 0
+for msg in [*(StepRecord(step=t, actions=[0, 1]) for t in range(3000)), EpisodeSummary(steps=3000)]:
+    try:
+        hook(topics.SUMMARY.name if isinstance(msg, EpisodeSummary) else topics.STEPS.name, msg)
+    except KeyboardInterrupt:
+        cut += 1
+hook.close()
+print(cut)
+"""
+    out = subprocess.run([sys.executable, "-c", interrupted], env=ros_env(), check=False,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert int(out.stdout) == 3001, "every write was interrupted"
+    rec = read_recording(bag)
+    assert not rec.truncated and not rec.corrupt_chunks, rec.state()
+    assert rec.topics[topics.STEPS.name].count == 3000     # each interrupted write completed
+    assert rec.summary() is not None and rec.summary().steps == 3000

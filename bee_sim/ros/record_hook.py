@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from . import topics
+from .node_util import held_interrupts
 from .recording import Recorder
 from .wire import recorded
 
@@ -19,7 +20,12 @@ from .wire import recorded
 class RecordHook:
     """`hook(topic_name, msg)` records one message, stamped now; `close()` ends the bag.
 
-    `path` is the bag directory; raises RecordingError (one line) if it cannot be one.
+    `path` is the bag directory; raises RecordingError (one line) if it cannot be one. A write
+    and the close are held blocks (node_util.held_interrupts): a Ctrl-C that landed inside the
+    MCAP writer (the world records what it hears in its callbacks, outside any other held
+    block) could leave it half-updated, and the recording then closed without the summary
+    written after it (a likely cause of the one CI failure of the Ctrl-C test: code 130, a
+    whole bag, no summary).
     """
 
     def __init__(self, path: Path | None, n_bees: int):
@@ -30,10 +36,12 @@ class RecordHook:
 
     def __call__(self, topic_name: str, msg: Any) -> None:
         if self._recorder is not None:
-            self._recorder.write(topic_name, recorded(msg), time.time_ns())
+            with held_interrupts():
+                self._recorder.write(topic_name, recorded(msg), time.time_ns())
 
     def close(self) -> None:
         """Write the footer and the final metadata.yaml; safe to call twice, and a no-op
         without a recording."""
         if self._recorder is not None:
-            self._recorder.close()
+            with held_interrupts():
+                self._recorder.close()
