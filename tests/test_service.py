@@ -306,7 +306,9 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
         rec = read_recording(run)
         assert not rec.truncated
         summary = rec.summary()
-        assert summary is not None and not summary.complete and summary.steps > 10
+        said = "" if summary is not None else proc.stderr.read()[-2000:]
+        assert summary is not None, f"no summary in the bag; the world's stderr ends: {said!r}"
+        assert not summary.complete and summary.steps > 10
         assert rec.topics["/bee_sim/steps"].count == summary.steps
         assert not [p for p in kids if alive(p)], "the world left processes behind"
     finally:
