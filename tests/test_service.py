@@ -31,7 +31,7 @@ from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
 from bee_sim.ros import topics
-from bee_sim.ros.node_util import LEAVE_GAP_S, PeerLiveliness
+from bee_sim.ros.node_util import LEAVE_GAP_S, LEAVE_S, PeerLiveliness
 from bee_sim.ros.recording import read_recording
 from bee_sim.ros.world_node import bees_per_process
 
@@ -400,43 +400,39 @@ def test_a_hung_teardown_does_not_keep_a_finished_process_alive():
     assert "Timeout" in done.stderr  # faulthandler's dump of the hung stacks
 
 
-def test_a_process_leaving_mid_episode_yields_the_cpu_and_says_goodbye_one_entity_at_a_time():
-    """An agent whose bee failed leaves a world that plays on: its threads drop to SCHED_IDLE
-    (exit_within's timers keep their priority, so a starved teardown still ends) and its
-    endpoints go one at a time, so the goodbyes do not make the next step's actions late."""
+def test_a_process_leaving_mid_episode_says_goodbye_one_entity_at_a_time():
+    """An agent whose bee failed leaves a world that plays on: its endpoints go one at a time,
+    so the goodbyes do not make the next step's actions late; a process of many nodes still
+    leaves within LEAVE_S."""
     leave = """
-import json, os, sys, threading, time
+import json, os, sys, time
 import rclpy
 from rclpy.node import Node
 from std_msgs.msg import String
 from bee_sim.ros import node_util as nu
 rclpy.init()
-node = Node("leaver")
-node.create_publisher(String, "a", 10); node.create_publisher(String, "b", 10)
-node.create_subscription(String, "c", lambda m: None, 10)
+nodes = [Node(f"leaver_{i}") for i in range(int(sys.argv[1]))]
+for node in nodes:
+    node.create_publisher(String, "a", 10); node.create_publisher(String, "b", 10)
+    node.create_subscription(String, "c", lambda m: None, 10)
 def counts():
-    return [len(list(node.publishers)), len(list(node.subscriptions)), len(list(node.services))]
-endpoints = sum(counts()) - 1  # the parameter-event publisher goes with destroy_node
-threads = nu.own_threads()
-nu.exit_within(30.0, 0, "leaver")
-timers = [t.native_id for t in threading.enumerate() if isinstance(t, threading.Timer)]
+    return [sum(len(list(getattr(n, kind))) for n in nodes)
+            for kind in ("publishers", "subscriptions", "services")]
+endpoints = sum(counts()) - len(nodes)  # the parameter-event publishers go with destroy_node
 start = time.monotonic()
-nu.leave_quietly([node], threads)
-took = time.monotonic() - start
-policy = os.sched_getscheduler
-left = [policy(t) for t in threads if os.path.exists(f"/proc/self/task/{t}")]
-print(json.dumps(dict(endpoints=endpoints, took=took, idle=policy(0) == os.SCHED_IDLE,
-                      all_idle=all(p == os.SCHED_IDLE for p in left),
-                      timers_normal=[policy(t) == os.SCHED_OTHER for t in timers],
-                      left=counts())))
-node.destroy_node(); rclpy.try_shutdown(); os._exit(0)
+nu.leave_quietly(nodes)
+print(json.dumps(dict(endpoints=endpoints, took=time.monotonic() - start, left=counts())))
+for node in nodes:
+    node.destroy_node()
+rclpy.try_shutdown(); os._exit(0)
 """
-    done = subprocess.run([sys.executable, "-c", leave], env=ros_env(), check=False,
-                          capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout.splitlines()[-1])
-    assert out["idle"] and out["all_idle"], out            # every thread it had, DDS's too
-    assert out["timers_normal"] == [True], out             # the exit timer keeps its priority
-    assert out["left"] == [1, 0, 0], out                   # only the parameter-event publisher
-    assert out["endpoints"] >= 9                           # 2 + 1 of its own, and the services
-    assert out["took"] >= out["endpoints"] * LEAVE_GAP_S * 0.9, out  # one at a time, apart
+    for n in (1, 4):
+        done = subprocess.run([sys.executable, "-c", leave, str(n)], env=ros_env(),
+                              check=False, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        out = json.loads(done.stdout.splitlines()[-1])
+        assert out["left"] == [n, 0, 0], out            # only the parameter-event publishers
+        assert out["endpoints"] >= 9 * n                 # 2 + 1 of each node's, and services
+        gap = min(LEAVE_GAP_S, LEAVE_S / out["endpoints"])
+        assert out["took"] >= out["endpoints"] * gap * 0.9, out   # one at a time, apart
+        assert out["took"] < LEAVE_S + 3.0, out          # a process of many nodes too

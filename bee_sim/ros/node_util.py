@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import faulthandler
 import os
 import signal
@@ -19,6 +18,7 @@ from .discovery import default_transport
 
 TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
 LEAVE_GAP_S = 0.05  # leaving mid-episode: the pause after each DDS entity's goodbye
+LEAVE_S = 2.0       # and the longest all of a process's pauses take
 
 
 def init_ros(args: list[str] | None = None, **kwargs) -> None:
@@ -73,46 +73,29 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
 
 
-def leave_quietly(nodes: list, threads: list[int]) -> None:
-    """Leave a world that plays on without taking the CPU its bees decide on.
+def leave_quietly(nodes: list) -> None:
+    """Leave a world that plays on without a burst of goodbyes.
 
-    An agent whose bee failed tears down mid-episode. All at once, its teardown (its own, and
-    every peer's handling of the goodbyes of its two dozen DDS endpoints) made the next step's
-    actions late at `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures,
-    0 when the process did not exit (docs/ros.md). So its threads drop to SCHED_IDLE, and its
-    publishers, subscriptions and services go one at a time, LEAVE_GAP_S apart (about 1.2 s
-    in all); destroy_node does the rest. exit_within's timers, made before, keep their priority
-    and still end a teardown that starves."""
-    idle_priority(threads)
+    An agent whose bee failed tears down mid-episode. All at once, its teardown (every peer
+    handling the goodbyes of its two dozen DDS endpoints) made the next step's actions late at
+    `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures, 0 when the
+    process did not exit (docs/ros.md). So its publishers, subscriptions and services go one
+    at a time, LEAVE_GAP_S apart, in LEAVE_S at most for the whole process; destroy_node does
+    the rest. (Idle priority as well starved the teardown of a busy machine's past
+    exit_within's timers, which then exited with status 1.)"""
+    goodbyes = []
     for node in nodes:
         keep = getattr(node, "_parameter_event_publisher", None)  # destroy_node drops it
-        goodbyes = ([(node.destroy_publisher, p) for p in node.publishers if p is not keep]
-                    + [(node.destroy_subscription, s) for s in node.subscriptions]
-                    + [(node.destroy_service, s) for s in node.services])
-        try:
-            for destroy, entity in goodbyes:
-                destroy(entity)
-                time.sleep(LEAVE_GAP_S)
-        except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
-            return
-
-
-def own_threads() -> list[int]:
-    """The kernel ids of this process's threads, its DDS threads among them."""
+        goodbyes += ([(node.destroy_publisher, p) for p in node.publishers if p is not keep]
+                     + [(node.destroy_subscription, s) for s in node.subscriptions]
+                     + [(node.destroy_service, s) for s in node.services])
+    gap = min(LEAVE_GAP_S, LEAVE_S / max(1, len(goodbyes)))
     try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:  # not Linux
-        return [threading.get_native_id()]
-
-
-def idle_priority(threads: list[int]) -> None:
-    """SCHED_IDLE for these threads (a thread made later inherits its maker's policy)."""
-    for tid in threads:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        except (OSError, AttributeError):  # gone already, or no SCHED_IDLE here
-            with contextlib.suppress(OSError, AttributeError):
-                os.setpriority(os.PRIO_PROCESS, tid, 19)
+        for destroy, entity in goodbyes:
+            destroy(entity)
+            time.sleep(gap)
+    except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
+        return
 
 
 class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts():`
@@ -228,10 +211,9 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                 code = 1
                 break
     finally:
-        threads = own_threads()
         exit_within(TEARDOWN_S, max(code, *(getattr(n, "exit_code", 0) for n in nodes)), who)
         if quiet:
-            leave_quietly(nodes, threads)
+            leave_quietly(nodes)
         for n in nodes:
             n.destroy_node()
     return code
