@@ -122,8 +122,8 @@ class Lockstep:
         settling claims) never shortens the bees' time. The ticks keep their phase while the
         world catches up, and restart from now once it is a whole period behind."""
         now = time.monotonic()
-        if tick > now:
-            spin_until(executor, lambda: False, tick - now)
+        if tick > now:   # one wait, which any callback ends early: no polling while idle
+            spin_until(executor, lambda: False, tick - now, tick=tick - now)
         sent = max(tick, time.monotonic())
         if sent - tick >= period:
             tick = sent
