@@ -100,11 +100,7 @@ def mlp(n_in: int, n_hidden: int, n_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, n_hidden), nn.ReLU(), nn.Linear(n_hidden, n_out))
 
 
-def wrapped_distance(ax, ay, bx, by, grid: int) -> torch.Tensor:
-    """Manhattan distance in cells with wrapping columns (the reach metric of docs/rules.md)."""
-    dx = (ax - bx).abs()
-    dx = torch.minimum(dx, grid - dx)
-    return dx + (ay - by).abs()
+NO_WRAP = 1e6   # the rows' "grid" in pairwise_distance: min(dy, 1e6 - dy) is dy itself
 
 
 class SpatialEncoder(nn.Module):
@@ -124,9 +120,13 @@ class SpatialEncoder(nn.Module):
         return torch.cat([arg.sin(), arg.cos()], dim=-1).flatten(-2)   # (..., 4F)
 
     def pairwise_distance(self, xy: torch.Tensor) -> torch.Tensor:
-        """(..., n, n) wrapped distances in cells between the n entities."""
-        return wrapped_distance(xy[..., :, None, 0], xy[..., :, None, 1],
-                                xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
+        """(..., n, n) wrapped distances in cells between the n entities: the Manhattan
+        distance with wrapping columns (the reach metric of docs/rules.md). Both coordinates
+        in one difference (half the ONNX nodes of one each): the columns wrap,
+        min(dx, g - dx), and the rows' min(dy, NO_WRAP - dy) is dy."""
+        diff = (xy[..., :, None, :] - xy[..., None, :, :]).abs()          # (..., n, n, 2)
+        wrap = diff.new_tensor([float(self.grid), NO_WRAP])
+        return torch.minimum(diff, wrap - diff).sum(-1)
 
     def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor,
                        d: torch.Tensor | None = None,
@@ -134,22 +134,25 @@ class SpatialEncoder(nn.Module):
         """Five statistics of each entity's distances to the other valid entities:
         min, mean, max, std (normalised by g) and the fraction within harvest range.
         `d` is pairwise_distance(xy) where the caller has it already; `off` the (n, n)
-        off-diagonal mask (the ONNX export builds its own, of any n)."""
+        off-diagonal mask (the ONNX export builds its own, of any n). The reductions keep
+        their axis, so the five join as columns (in ONNX one Concat, not a stack)."""
         if d is None:
             d = self.pairwise_distance(xy)
         n = xy.shape[-2]
         other = valid[..., None, :] & (off_diagonal(n, xy.device) if off is None else off)
-        cnt = other.sum(-1).clamp(min=1).to(xy.dtype)
-        has = other.any(-1)
+        weight = other.to(xy.dtype)
+        n_other = weight.sum(-1, keepdim=True)
+        cnt = n_other.clamp(min=1)
         dn = d / self.grid
-        mean = (dn * other).sum(-1) / cnt
-        var = (((dn - mean[..., None]) ** 2) * other).sum(-1) / cnt
+        mean = (dn * weight).sum(-1, keepdim=True) / cnt
+        dev = dn - mean
+        var = (dev * dev * weight).sum(-1, keepdim=True) / cnt
         big = torch.finfo(xy.dtype).max
-        dmin = torch.where(other, dn, big).amin(-1)
-        dmax = torch.where(other, dn, -big).amax(-1)
-        near = ((d <= self.harvest_range) & other).sum(-1) / cnt
-        stats = torch.stack([dmin, mean, dmax, var.sqrt(), near], dim=-1)
-        return torch.where(has[..., None], stats, torch.zeros_like(stats))
+        dmin = torch.where(other, dn, big).amin(-1, keepdim=True)
+        dmax = torch.where(other, dn, -big).amax(-1, keepdim=True)
+        near = ((d <= self.harvest_range) & other).sum(-1, keepdim=True) / cnt
+        stats = torch.cat([dmin, mean, dmax, var.sqrt(), near], dim=-1)
+        return torch.where(n_other > 0, stats, torch.zeros_like(stats))
 
     def forward(self, xy_cells: torch.Tensor, valid: torch.Tensor,
                 d: torch.Tensor | None = None) -> torch.Tensor:

@@ -54,8 +54,9 @@ and cast back to float32 when ONNX Runtime loads the model (constant folding): h
 the same float32 weights.
 
 The graph is the networks' own modules (nn.Linear, MHA, the MLPs) with the acting glue
-rewritten where torch code would not export or would fix K: the in-place goal mask, the memoised
-off-diagonal and valid-set constants (hierarchy, encoders). `export` checks the rewritten torch
+rewritten where torch code would not export or would fix K: the in-place goal mask (here small
+matrix products of booleans, in half the nodes), the memoised off-diagonal and valid-set
+constants (hierarchy, encoders). `export` checks the rewritten torch
 module against `agent.greedy` bit for bit, and the ONNX file against it in ONNX Runtime, before
 it writes the file.
 """
@@ -156,20 +157,35 @@ class _Valid(nn.Module):
         v = valid_sets(N_FIXED + 1, split)
         self.register_buffer("fixed", v[:, :N_FIXED].clone(), persistent=False)
         self.register_buffer("harvest", v[:, N_FIXED:].clone(), persistent=False)
+        # the goal mask as counts: a goal is open where its valid set holds an allowed action
+        # (allowed fixed actions @ fixed.T + allowed harvests x harvest), DO_NOTHING always
+        always = torch.zeros(N_GOALS)
+        always[GOAL_NOTHING] = 1.0
+        for name, value in (("fixed_t", v[:, :N_FIXED].T.float()),
+                            ("harvest_t", v[:, N_FIXED:].T.float()), ("always", always)):
+            self.register_buffer(name, value.clone(), persistent=False)
+        # sec. 4.7's resource terms, [load > 0, energy < 1, alive], and the goals needing them
+        self.register_buffer("res_cols", torch.tensor([Bee.LOAD, Bee.ENERGY, Bee.TERMINATED]),
+                             persistent=False)
+        self.register_buffer("res_lo", torch.tensor([0.0, -np.inf, -np.inf]), persistent=False)
+        self.register_buffer("res_hi", torch.tensor([np.inf, 1.0, 0.5]), persistent=False)
+        needs = torch.zeros(3, N_GOALS)
+        needs[[0, 2], GOAL_OFFLOAD] = needs[[1, 2], GOAL_RECHARGE] = 1.0
+        self.register_buffer("res_needs", needs, persistent=False)
+        self.register_buffer("res_count", needs.sum(0) - 0.5, persistent=False)
 
     def goal_mask(self, o: ObsTensors, resource_aware: bool) -> torch.Tensor:
-        """hierarchy.goal_mask, without its in-place writes."""
-        am = o.action_mask
-        fixed = (am[:, None, :N_FIXED] & self.fixed).any(-1)                  # (A, 4)
-        harvest = am[:, None, N_FIXED:].any(-1) & self.harvest[:, 0]          # (A, 4)
-        m = fixed | harvest
-        cols = [m[:, g] for g in range(N_GOALS)]
+        """hierarchy.goal_mask, without its in-place writes, as small matrix products of
+        booleans (exact: counts of a few): about half the nodes of a column at a time."""
+        am = o.action_mask.to(torch.float32)
+        counts = (am[:, :N_FIXED] @ self.fixed_t
+                  + am[:, N_FIXED:].sum(-1, keepdim=True) * self.harvest_t + self.always)
+        m = counts > 0
         if resource_aware:
-            alive = o.bee[:, Bee.TERMINATED] < 0.5
-            cols[GOAL_OFFLOAD] = cols[GOAL_OFFLOAD] & (o.bee[:, Bee.LOAD] > 0) & alive
-            cols[GOAL_RECHARGE] = cols[GOAL_RECHARGE] & (o.bee[:, Bee.ENERGY] < 1) & alive
-        cols[GOAL_NOTHING] = torch.ones_like(cols[GOAL_NOTHING])
-        return torch.stack(cols, dim=1)
+            x = o.bee[:, self.res_cols]
+            have = ((x > self.res_lo) & (x < self.res_hi)).to(torch.float32)
+            m = m & (have @ self.res_needs > self.res_count)
+        return m
 
     def worker_mask(self, o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
         """hierarchy.worker_mask."""

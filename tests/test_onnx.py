@@ -300,3 +300,29 @@ def test_a_split_groom_policy_exports_with_its_own_valid_sets(tmp_path, one_thre
         offloads += int((want[0] == GROOM_OFFLOAD).sum())
         world.step(*want)
     assert offloads > 0
+
+
+@pytest.mark.torch
+@pytest.mark.parametrize("split", [False, True])
+@pytest.mark.parametrize("resource_aware", [False, True])
+def test_the_graphs_goal_mask_is_the_hierarchys(split, resource_aware):
+    """The export's goal mask (counts by matrix products, for fewer ONNX nodes) is
+    hierarchy.goal_mask on random masks, with loads, energies and failures at their edges."""
+    import torch
+
+    from bee_agents.encoders import ObsTensors
+    from bee_agents.hierarchy import goal_mask
+    from bee_agents.onnx_export import _Valid, random_inputs
+    from bee_sim.core.features import BeeFeature as Bee
+
+    for seed, (A, K) in enumerate(((1, 24), (64, 5), (200, 1))):
+        bee, tasks, task_mask, action_mask = random_inputs(K, A, 0, seed)[:4]
+        g = torch.Generator().manual_seed(seed)
+        action_mask[:, 0] = torch.rand(A, generator=g) < 0.9   # now and then not even that
+        bee[:, Bee.LOAD] = torch.where(torch.rand(A, generator=g) < 0.3, 0.0, bee[:, Bee.LOAD])
+        bee[:, Bee.ENERGY] = torch.where(torch.rand(A, generator=g) < 0.3, 1.0,
+                                         bee[:, Bee.ENERGY])
+        o = ObsTensors(bee, tasks, task_mask, action_mask)
+        want = goal_mask(o, resource_aware, split)
+        got = _Valid(split).goal_mask(o, resource_aware)
+        assert torch.equal(got, want), f"A={A}, K={K}: {(got != want).sum().item()} goals differ"
