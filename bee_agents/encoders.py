@@ -100,7 +100,11 @@ def mlp(n_in: int, n_hidden: int, n_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, n_hidden), nn.ReLU(), nn.Linear(n_hidden, n_out))
 
 
-NO_WRAP = 1e6   # the rows' "grid" in pairwise_distance: min(dy, 1e6 - dy) is dy itself
+def wrapped_distance(ax, ay, bx, by, grid: int) -> torch.Tensor:
+    """Manhattan distance in cells with wrapping columns (the reach metric of docs/rules.md)."""
+    dx = (ax - bx).abs()
+    dx = torch.minimum(dx, grid - dx)
+    return dx + (ay - by).abs()
 
 
 class SpatialEncoder(nn.Module):
@@ -120,13 +124,9 @@ class SpatialEncoder(nn.Module):
         return torch.cat([arg.sin(), arg.cos()], dim=-1).flatten(-2)   # (..., 4F)
 
     def pairwise_distance(self, xy: torch.Tensor) -> torch.Tensor:
-        """(..., n, n) wrapped distances in cells between the n entities: the Manhattan
-        distance with wrapping columns (the reach metric of docs/rules.md). Both coordinates
-        in one difference (half the ONNX nodes of one each): the columns wrap,
-        min(dx, g - dx), and the rows' min(dy, NO_WRAP - dy) is dy."""
-        diff = (xy[..., :, None, :] - xy[..., None, :, :]).abs()          # (..., n, n, 2)
-        wrap = diff.new_tensor([float(self.grid), NO_WRAP])
-        return torch.minimum(diff, wrap - diff).sum(-1)
+        """(..., n, n) wrapped distances in cells between the n entities."""
+        return wrapped_distance(xy[..., :, None, 0], xy[..., :, None, 1],
+                                xy[..., None, :, 0], xy[..., None, :, 1], self.grid)
 
     def distance_stats(self, xy: torch.Tensor, valid: torch.Tensor,
                        d: torch.Tensor | None = None,

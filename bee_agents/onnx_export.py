@@ -120,6 +120,19 @@ def _off_diagonal(valid: torch.Tensor) -> torch.Tensor:
     return i[:, None] != i[None, :]
 
 
+_NO_WRAP = 1e6   # the rows' "grid": min(dy, 1e6 - dy) is dy itself
+
+
+def _pairwise_distance(xy: torch.Tensor, grid: int) -> torch.Tensor:
+    """encoders.SpatialEncoder.pairwise_distance with both coordinates in one (A, n, n, 2)
+    difference: a third of the ONNX nodes of a coordinate at a time (torch itself is quicker
+    the other way, so the encoder keeps it). The columns wrap, min(dx, g - dx); the rows'
+    min(dy, 1e6 - dy) is dy; the sum of the two is dx + dy: the same float32 values."""
+    diff = (xy[:, :, None, :] - xy[:, None, :, :]).abs()
+    wrap = diff.new_tensor([float(grid), _NO_WRAP])
+    return torch.minimum(diff, wrap - diff).sum(-1)
+
+
 def _spatial(sp: nn.Module, xy: torch.Tensor, valid: torch.Tensor,
              d: torch.Tensor) -> torch.Tensor:
     """encoders.SpatialEncoder.forward."""
@@ -137,7 +150,7 @@ def _encode(enc: nn.Module, o: ObsTensors) -> Encoded:
     live = o.task_mask & (o.tasks[..., Fl.HARVESTED] < 0.5)
     xy = torch.cat([bee_xy[:, None], fl_xy], dim=1)
     valid = torch.cat([torch.ones_like(live[:, :1]), live], dim=1)
-    d = enc.spatial.pairwise_distance(xy)
+    d = _pairwise_distance(xy, enc.spatial.grid)
     s = _spatial(enc.spatial, xy, valid, d)
     s_bee, s_fl = s[:, 0], s[:, 1:]
     h_bee = enc.bee_mlp(enc.bee_input(o.bee)) + s_bee + enc.time_embedding(o.bee)
