@@ -1,6 +1,6 @@
 """Service speed against a bare rclpy ping-pong of the same shape. Prints one JSON object.
 
-    scripts/dev.sh bench bench_service [--horizon 500] [--seed 7] [--rounds 3]
+    scripts/dev.sh bench bench_service [--horizon 500] [--seed 7] [--rounds 4]
                                        [--realtime-steps 2000] [--rate 50]
 
 The runs take turns, in the ROS_DOMAIN_ID of the environment if one is set (they never
@@ -10,9 +10,11 @@ meet), else each kind in a domain of its own that this bench picks:
    first answer (its imports, the policy loaded: `*_agent_ready_s` from process start), then
    times `policy.act` on one bee's observations of a default-config episode
    (`*_decide_ms_p50`, `_p99`). Alone on the machine, before the rest.
-1. rounds (`--rounds`, default 3) of three runs, interleaved and in another order each round,
-   because this machine's speed drifts by 2x within minutes; every figure is the median over
-   the rounds, and each ratio the median of the rounds' ratios (`per_round`):
+1. rounds (`--rounds`, default 4) of three runs, interleaved, because this machine's speed
+   drifts by 2x within minutes: each odd round runs the one before it backwards (round_order),
+   so over every two rounds each pair of runs a ratio compares goes in both orders, and a
+   drift favours neither side. Every figure is the median over the rounds, and each ratio the
+   median of the rounds' ratios (`per_round`):
    - service: `ros2 run bee_sim world --no-record --quiet --summary-json ...` (default config,
      10 agent processes, the markers as they are). Per-step latency is the world's own
      `step_seconds` (observations out to step applied); steps/s is steps / the world's
@@ -457,13 +459,24 @@ def pingpong(steps: int, domain: int, tmp: Path) -> tuple[dict, str, str]:
             " ".join([*me, "--role", "peer", "--peer", "<i>"]) + f"  (i = 0..{N_PEERS - 1})")
 
 
+def round_order(kinds: list[str], r: int) -> list[str]:
+    """Round r's order of the runs: turned by r // 2, and backwards in odd rounds. Each two
+    rounds then run every pair both ways round; a plain turn each round (ABC, BCA, CAB) runs
+    neighbours one way in all rounds but one, so a drift of the machine's speed within a
+    round would favour one side of their ratio."""
+    k = r // 2 % len(kinds)
+    order = kinds[k:] + kinds[:k]
+    return order[::-1] if r % 2 else order
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--horizon", type=int, default=500, help="steps per run (default 500)")
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--rounds", type=int, default=3,
-                        help="interleaved rounds of the three runs compared (default 3); "
+    parser.add_argument("--rounds", type=int, default=4,
+                        help="interleaved rounds of the three runs compared (default 4; odd "
+                             "rounds run backwards, so an even count balances the orders); "
                              "each figure is the median over the rounds")
     parser.add_argument("--realtime-steps", type=int, default=2000,
                         help="steps of the real-time run with learned agents (0: none)")
@@ -515,7 +528,7 @@ def main() -> None:
                                               str(args.learned_against)]}
         commands = {k: " ".join([*world, *extras[k]]) for k in kinds if k != "pingpong"}
         for r in range(args.rounds):  # interleaved, each round in another order
-            for kind in kinds[r % len(kinds):] + kinds[:r % len(kinds)]:
+            for kind in round_order(kinds, r):
                 if kind == "pingpong":
                     out, hub_cmd, peer_cmd = pingpong(args.horizon, domain[0], tmp)
                     commands["pingpong_hub"], commands["pingpong_peers"] = hub_cmd, peer_cmd
