@@ -344,6 +344,82 @@ def _float16_initializers(model) -> int:
     return saved
 
 
+_SIZE_OPS = {"Unsqueeze", "Squeeze", "Concat", "Div", "Mul", "Add", "Sub", "Gather", "Slice"}
+
+
+def _static_dims(model) -> int:
+    """Put the sizes the graph reads from a shape (`Gather` or `Slice` of a `Shape`) as
+    constants where shape inference knows them: the attention's token count, width and
+    scale, read from tensors whose first axis (the pairs P, the bees A) is free. ONNX Runtime
+    folds what then depends on constants only, when it loads the model; it does not fold a
+    shape's known entries itself, so the retasking net's branch (its P is free even in an
+    agent's fixed-size session) ran that arithmetic on every call. Repeated until nothing
+    more is known (a reshape to constant sizes makes its output's shape known), then the
+    nodes nothing uses are dropped. Integers only: a size cast to a float (the attention's
+    scale) stays computed, since as a constant ONNX Runtime would fuse it into the product
+    and p_adopt would move in its last bits. -> nodes replaced."""
+    from onnx import helper, numpy_helper, shape_inference
+    from onnx.reference import ReferenceEvaluator
+
+    g = model.graph
+    replaced = 0
+    while True:
+        known = {vi.name: [d.dim_value if d.HasField("dim_value") else None
+                           for d in vi.type.tensor_type.shape.dim]
+                 for vi in (*shape_inference.infer_shapes(model, data_prop=True).graph.value_info,
+                            *g.input)}
+        consts = {i.name: numpy_helper.to_array(i) for i in g.initializer}
+        for n in g.node:
+            if n.op_type == "Constant" and n.attribute[0].name == "value":
+                consts[n.output[0]] = numpy_helper.to_array(n.attribute[0].t)
+        shapes = {n.output[0]: known.get(n.input[0]) for n in g.node
+                  if n.op_type == "Shape" and not n.attribute}
+        to_float = {x for n in g.node if n.op_type == "Cast" for x in n.input}
+        before = replaced
+        for i, n in enumerate(g.node):
+            dims = shapes.get(n.input[0]) if n.input else None
+            if (dims is None or not all(x in consts for x in n.input[1:])
+                    or n.output[0] in to_float):   # a size made a float stays computed
+                continue
+            if n.op_type == "Gather":
+                picked = np.asarray(dims, dtype=object)[consts[n.input[1]]]
+            elif n.op_type == "Slice":
+                starts, ends, *rest = (consts[x].tolist() for x in n.input[1:])
+                step = rest[1][0] if len(rest) > 1 else 1
+                picked = np.asarray(dims[starts[0]:ends[0]:step], dtype=object)
+            else:
+                continue
+            if any(x is None for x in np.ravel(picked)):
+                continue
+            value = numpy_helper.from_array(np.asarray(picked, dtype=np.int64),
+                                            f"{n.output[0]}_v")
+            g.node[i].CopyFrom(helper.make_node("Constant", [], [n.output[0]], value=value,
+                                                name=f"{n.name or n.output[0]}__static"))
+            consts[n.output[0]] = numpy_helper.to_array(value)
+            replaced += 1
+        for i, n in enumerate(g.node):   # integer arithmetic on sizes now known (d // h)
+            if not (n.op_type in _SIZE_OPS and n.input and all(x in consts for x in n.input)
+                    and consts[n.input[0]].dtype == np.int64):
+                continue
+            out = ReferenceEvaluator(n).run(None, {x: consts[x] for x in n.input})[0]
+            if out.dtype == np.int64:   # sizes only: float constants stay ONNX Runtime's
+                value = numpy_helper.from_array(out, f"{n.output[0]}_v")
+                g.node[i].CopyFrom(helper.make_node("Constant", [], [n.output[0]],
+                                                    value=value,
+                                                    name=f"{n.name or n.output[0]}__static"))
+                consts[n.output[0]] = out
+                replaced += 1
+        if replaced == before:
+            break
+    while True:   # drop what nothing uses any more (the shapes read, their indices)
+        used = {x for n in g.node for x in n.input} | {o.name for o in g.output}
+        kept = [n for n in g.node if any(o in used for o in n.output)]
+        if len(kept) == len(g.node):
+            return replaced
+        del g.node[:]
+        g.node.extend(kept)
+
+
 def _only_when_needed(model) -> None:
     """Wrap the worker and the retasking net in If nodes, so that a call computes them only
     where their answer is needed. Most of a bee's decisions are the coordinator's DO_NOTHING
@@ -464,6 +540,7 @@ def export(checkpoint: str | os.PathLike, out: str | os.PathLike, algo: str | No
                 raise ExportError(f"checkpoint {checkpoint}: torch.onnx.export failed "
                                   f"({first[:200]})") from exc
         model = onnx.load(str(tmp))
+        _static_dims(model)
         _float16_initializers(model)
         _only_when_needed(model)
         model.producer_name, model.doc_string = "bee_agents.onnx_export", (
