@@ -81,8 +81,10 @@ def leave_quietly(nodes: list) -> None:
     `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures, 0 when the
     process did not exit (docs/ros.md). So its publishers, subscriptions and services go one
     at a time, LEAVE_GAP_S apart, in LEAVE_S at most for the whole process; destroy_node does
-    the rest. (Idle priority as well starved the teardown of a busy machine's past
-    exit_within's timers, which then exited with status 1.)"""
+    the rest. The first waits a gap too: the step the bee failed in is the one where every
+    other agent meets its orphans and claims, and a goodbye there still made it late. (Idle
+    priority as well starved the teardown of a busy machine's past exit_within's timers,
+    which then exited with status 1.)"""
     goodbyes = []
     for node in nodes:
         keep = getattr(node, "_parameter_event_publisher", None)  # destroy_node drops it
@@ -92,8 +94,8 @@ def leave_quietly(nodes: list) -> None:
     gap = min(LEAVE_GAP_S, LEAVE_S / max(1, len(goodbyes)))
     try:
         for destroy, entity in goodbyes:
-            destroy(entity)
             time.sleep(gap)
+            destroy(entity)
     except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
         return
 
