@@ -42,6 +42,7 @@ from bee_sim.config import Config, shipped_dirs
 from bee_sim.config import from_record as world_from_record
 from bee_sim.core import HARVEST, Observation
 from bee_sim.core.features import BeeFeature as Bee
+from bee_sim.core.features import FlowerFeature as Fl
 from bee_sim.schema import build
 
 from .noise import GOAL_STAGE, WORKER_STAGE, counters, gumbel, seed_key, stage_uniforms
@@ -126,6 +127,34 @@ def read_record(sess, path: Path) -> dict[str, Any]:
     return rec
 
 
+def _rehearsal(world: Config) -> Observation:
+    """One bee's observation with a task and a listed orphan it may claim. An agent acts on
+    it once at start: its first decision with orphans (the retask features' first real call,
+    about 0.2 ms more than the next in process) then comes before the episode, not in a
+    failure's step, which every agent meets at once."""
+    K, O = world.env.max_tasks, world.env.max_orphans
+    bee = np.zeros((1, 1, len(Bee)), np.float32)
+    bee[..., [Bee.X, Bee.Y, Bee.LOAD, Bee.ENERGY, Bee.TIME, Bee.STEPS_LEFT]] = (
+        0.5, 0.5, 0.2, 0.8, 0.5, 0.5)
+    flower = np.zeros(len(Fl), np.float32)
+    flower[[Fl.X, Fl.Y, Fl.T_MIN, Fl.T_MAX, Fl.PRIORITY, Fl.URGENCY, Fl.IN_REACH]] = (
+        0.6, 0.4, 0.4, 0.7, 1.0, 0.5, 1.0)
+    tasks, orphans = np.zeros((1, 1, K, len(Fl)), np.float32), np.zeros((1, 1, O, len(Fl)),
+                                                                        np.float32)
+    tasks[0, 0, 0] = orphans[0, 0, 0] = flower
+    task_mask, orphan_mask = np.zeros((1, 1, K), np.int8), np.zeros((1, 1, O), np.int8)
+    task_mask[0, 0, 0] = orphan_mask[0, 0, 0] = 1
+    action_mask = np.zeros((1, 1, HARVEST + K), np.int8)
+    action_mask[0, 0, [0, HARVEST]] = 1
+    ids = np.full((1, 1, K), -1, np.int64)
+    ids[0, 0, 0] = 0
+    orphan_ids = np.full((1, O), -1, np.int64)
+    orphan_ids[0, 0] = 1
+    return Observation(bee=bee, tasks=tasks, task_mask=task_mask, orphans=orphans,
+                       orphan_mask=orphan_mask, action_mask=action_mask, task_ids=ids,
+                       orphan_ids=orphan_ids)
+
+
 # ---------------------------------------------------------------------------- the policy
 
 class OnnxPolicy:
@@ -179,6 +208,7 @@ class OnnxPolicy:
         self._count = counters(N_GOALS)
         self._no_pairs = np.zeros((0, DIM), np.float32)
         self._zero_noise: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self.act(_rehearsal(world))
 
     def reset(self, seed: int | None = None) -> None:
         self.seed = 0 if seed is None else int(seed)

@@ -326,3 +326,18 @@ def test_the_graphs_goal_mask_is_the_hierarchys(split, resource_aware):
         want = goal_mask(o, resource_aware, split)
         got = _Valid(split).goal_mask(o, resource_aware)
         assert torch.equal(got, want), f"A={A}, K={K}: {(got != want).sum().item()} goals differ"
+
+
+def test_the_start_up_rehearsal_scores_a_pair(cfg):
+    """An ONNX policy acts once at start on a made-up observation with a claimable orphan, so
+    that its first decision with orphans (the retask features' first real call) is not a
+    failure's step: the observation must hold an eligible pair, which the net scores."""
+    from bee_agents.onnx_policy import _rehearsal
+    from bee_retask.features import eligible_features
+
+    policy = make_onnx(cfg, algo="hdrl")
+    obs = _rehearsal(cfg)
+    eligible, feats = eligible_features(obs, cfg, policy.rc)
+    assert feats.shape[0] == 1 and eligible.sum() == 1, "the rehearsal claims nothing"
+    actions, claims = policy.act(obs)
+    assert actions.shape == (1, 1) and claims is not None and 0 < claims[eligible][0] < 1
