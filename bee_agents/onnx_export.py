@@ -170,13 +170,9 @@ class _Valid(nn.Module):
         v = valid_sets(N_FIXED + 1, split)
         self.register_buffer("fixed", v[:, :N_FIXED].clone(), persistent=False)
         self.register_buffer("harvest", v[:, N_FIXED:].clone(), persistent=False)
-        # the goal mask as counts: a goal is open where its valid set holds an allowed action
-        # (allowed fixed actions @ fixed.T + allowed harvests x harvest), DO_NOTHING always
-        always = torch.zeros(N_GOALS)
+        always = torch.zeros(N_GOALS)   # DO_NOTHING is always open
         always[GOAL_NOTHING] = 1.0
-        for name, value in (("fixed_t", v[:, :N_FIXED].T.float()),
-                            ("harvest_t", v[:, N_FIXED:].T.float()), ("always", always)):
-            self.register_buffer(name, value.clone(), persistent=False)
+        self.register_buffer("always", always, persistent=False)
         # sec. 4.7's resource terms, [load > 0, energy < 1, alive], and the goals needing them
         self.register_buffer("res_cols", torch.tensor([Bee.LOAD, Bee.ENERGY, Bee.TERMINATED]),
                              persistent=False)
@@ -185,19 +181,22 @@ class _Valid(nn.Module):
         needs = torch.zeros(3, N_GOALS)
         needs[[0, 2], GOAL_OFFLOAD] = needs[[1, 2], GOAL_RECHARGE] = 1.0
         self.register_buffer("res_needs", needs, persistent=False)
-        self.register_buffer("res_count", needs.sum(0) - 0.5, persistent=False)
 
     def goal_mask(self, o: ObsTensors, resource_aware: bool) -> torch.Tensor:
         """hierarchy.goal_mask, without its in-place writes, as small matrix products of
-        booleans (exact: counts of a few): about half the nodes of a column at a time."""
+        booleans (exact: counts of a few), about half the nodes of a column at a time: a goal
+        is open where its valid set holds an allowed action, DO_NOTHING always, and with
+        `resource_aware` where it has every resource term it needs. (The products of the
+        constants are folded by the exporter.)"""
         am = o.action_mask.to(torch.float32)
-        counts = (am[:, :N_FIXED] @ self.fixed_t
-                  + am[:, N_FIXED:].sum(-1, keepdim=True) * self.harvest_t + self.always)
+        counts = (am[:, :N_FIXED] @ self.fixed.T.to(torch.float32)
+                  + am[:, N_FIXED:].sum(-1, keepdim=True) * self.harvest.T.to(torch.float32)
+                  + self.always)
         m = counts > 0
         if resource_aware:
             x = o.bee[:, self.res_cols]
             have = ((x > self.res_lo) & (x < self.res_hi)).to(torch.float32)
-            m = m & (have @ self.res_needs > self.res_count)
+            m = m & (have @ self.res_needs > self.res_needs.sum(0) - 0.5)
         return m
 
     def worker_mask(self, o: ObsTensors, goal: torch.Tensor) -> torch.Tensor:
