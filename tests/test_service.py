@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
@@ -400,10 +401,64 @@ def test_a_hung_teardown_does_not_keep_a_finished_process_alive():
     assert "Timeout" in done.stderr  # faulthandler's dump of the hung stacks
 
 
+GRAPH_PROBE = r"""
+import json, sys, time
+import rclpy
+from bee_sim.ros import topics
+rclpy.init()
+node = rclpy.create_node("probe")
+time.sleep(3.0)  # discovery
+print(json.dumps({bee: node.count_publishers(topics.action(bee).name) for bee in range(4)}))
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.parametrize("end", ["over", "killed"])
+def test_a_failed_bees_agent_leaves_the_graph_and_its_process_ends_with_the_world(tmp_path,
+                                                                                  end):
+    """A failed bee's agent takes its endpoints out of the graph one by one, and its process
+    (its DDS participant) lingers until the world is over: reaped at the episode's end, or by
+    itself once the world is gone (the world killed), so a participant does not leave
+    mid-episode (docs/ros.md). Seed 2 of tiny at T = 1000: bee 2 fails at step 117, bee 3
+    at step 274."""
+    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "2", "--horizon", "1000",
+                                      "--rate", "50", "--no-record"),
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = wait_for_line(proc, "bee 2 has failed (stochastic); leaving", 90)
+        agents = {int(cmdline(p).split("--bee ")[1].split()[0]): p
+                  for p in children_of(proc.pid) if "--bee " in cmdline(p)}
+        time.sleep(LEAVE_S)
+        probe = subprocess.run([sys.executable, "-c", GRAPH_PROBE], env=env, check=False,
+                               capture_output=True, text=True, timeout=60)
+        assert probe.returncode == 0, probe.stderr
+        publishers = json.loads(probe.stdout.splitlines()[-1])
+        assert proc.poll() is None, "the episode must still be playing"
+        assert publishers["2"] == 0 and publishers["0"] == publishers["1"] == 1, publishers
+        assert alive(agents[2]), "bee 2's process lingers until the world is over"
+        kids = children_of(proc.pid)
+        if end == "over":
+            assert proc.wait(timeout=60) == 0, lines
+        else:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(alive(p) for p in kids):
+            time.sleep(0.2)
+        assert not [(p, cmdline(p)) for p in kids if alive(p)], "processes outlived the world"
+    finally:
+        stop(proc)
+        for p in children_of(proc.pid):
+            os.kill(p, signal.SIGKILL)
+
+
 def test_a_process_leaving_mid_episode_says_goodbye_one_entity_at_a_time():
-    """An agent whose bee failed leaves a world that plays on: its endpoints go one at a time,
-    so the goodbyes do not make the next step's actions late; a process of many nodes still
-    leaves within LEAVE_S."""
+    """An agent whose bee failed leaves a world that plays on: its endpoints leave DDS one at
+    a time, each when it is said goodbye to (the executor holds a destroyed entity until it
+    spins), so the goodbyes do not make the next step's actions late; a process of many
+    nodes still leaves within LEAVE_S. The graph is read by a node of the same participant
+    before each pause."""
     leave = """
 import json, os, sys, time
 import rclpy
@@ -415,13 +470,26 @@ nodes = [Node(f"leaver_{i}") for i in range(int(sys.argv[1]))]
 for node in nodes:
     node.create_publisher(String, "a", 10); node.create_publisher(String, "b", 10)
     node.create_subscription(String, "c", lambda m: None, 10)
+watcher = Node("watcher")
+executor = nu.make_executor(*nodes)
+executor.spin_once(timeout_sec=0.1)
+def in_dds():
+    return (watcher.count_publishers("a") + watcher.count_publishers("b")
+            + watcher.count_subscribers("c"))
 def counts():
     return [sum(len(list(getattr(n, kind))) for n in nodes)
             for kind in ("publishers", "subscriptions", "services")]
+seen, sleep = [], time.sleep
+def pause(seconds):
+    seen.append(in_dds())
+    sleep(seconds)
+nu.time.sleep = pause
 endpoints = sum(counts()) - len(nodes)  # the parameter-event publishers go with destroy_node
 start = time.monotonic()
-nu.leave_quietly(nodes)
-print(json.dumps(dict(endpoints=endpoints, took=time.monotonic() - start, left=counts())))
+nu.leave_quietly(executor, nodes)
+took = time.monotonic() - start
+seen.append(in_dds())
+print(json.dumps(dict(endpoints=endpoints, took=took, left=counts(), seen=seen)))
 for node in nodes:
     node.destroy_node()
 rclpy.try_shutdown(); os._exit(0)
@@ -433,6 +501,9 @@ rclpy.try_shutdown(); os._exit(0)
         out = json.loads(done.stdout.splitlines()[-1])
         assert out["left"] == [n, 0, 0], out            # only the parameter-event publishers
         assert out["endpoints"] >= 9 * n                 # 2 + 1 of each node's, and services
+        seen = out["seen"]                               # a, b and c in DDS, before each pause
+        assert seen[0] == 3 * n and seen[-1] == 0, seen  # gone when said goodbye, not later
+        assert all(0 <= x - y <= 1 for x, y in itertools.pairwise(seen)), seen  # singly
         gap = min(LEAVE_GAP_S, LEAVE_S / out["endpoints"])
-        assert out["took"] >= out["endpoints"] * gap * 0.9, out   # one at a time, apart
+        assert out["took"] >= out["endpoints"] * gap * 0.9, out   # apart
         assert out["took"] < LEAVE_S + 3.0, out          # a process of many nodes too

@@ -255,7 +255,7 @@ def test_a_paused_agent_carries_on_or_is_lost_by_the_rules(tmp_path):
     assert "bee 1 is lost" not in log
     assert not result["complete"] and "bees [2] lost" in result["outcome"]
     stochastic = result["score"]["failures_stochastic"]
-    assert stochastic > 0 and log.count("has failed (stochastic); exiting") == stochastic
+    assert stochastic > 0 and log.count("has failed (stochastic); leaving") == stochastic
 
 
 def test_an_agent_without_credentials_says_what_to_pass(tmp_path):

@@ -143,10 +143,10 @@ class AgentNode(Node):
         self.actions = action_layout(credentials.run)
         self.action_record = self.actions.records(1)
         obs = topics.observation(bee)
-        self.create_subscription(obs.msg_class(), obs.relative,
-                                 lambda buf: self.on_observation(self.read_observation(buf)),
-                                 obs.qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
-                                     liveliness=self.world.on_change))
+        self.sub_observation = self.create_subscription(
+            obs.msg_class(), obs.relative,
+            lambda buf: self.on_observation(self.read_observation(buf)), obs.qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self.world.on_change))
         self.hello_timer = self.create_timer(0.5, self.say_hello)
 
     # ------------------------------------------------------------------ start-up
@@ -205,6 +205,8 @@ class AgentNode(Node):
             self.act(waiting)
 
     def on_observation(self, msg) -> None:
+        if self.ended is not None:  # leaving: its publishers may be gone
+            return
         if msg is None:
             self.rejections(self.bee, "a malformed observation", "its bytes are not a "
                                                                  "BeeObservation")
@@ -272,6 +274,7 @@ class AgentNode(Node):
 
     def finish(self, why: str, code: int) -> None:
         self.ended, self.exit_code = why, code
+        self.waiting = None  # no answer goes out after this, while the process leaves
 
 
 def _why(bee: int, ended: str) -> str:
@@ -333,18 +336,35 @@ def _play(nodes: list[AgentNode], who: str, args: argparse.Namespace) -> int:
         return any(n.world.left(now - n.last_heard) for n in live) or (
             any(n.last_step >= 0 for n in live) and silent > args.world_timeout)
 
+    def world_over() -> bool:  # for a process whose bees failed: its observations' liveliness
+        now = time.monotonic()
+        return any(n.world.left(now - n.last_heard) for n in nodes)
+
+    def failed_mid_episode() -> bool:  # its bees failed (or were lost); the world plays on
+        return all(n.ended != _why(n.bee, "over") and n.last_step >= 0 for n in nodes)
+
+    def farewell() -> None:
+        going = ("leaving (the process ends with the episode)" if failed_mid_episode()
+                 else "exiting")
+        for node in nodes:
+            counts = node.rejections
+            if node.ended is None:
+                continue
+            if node.ended != _why(node.bee, "over") or counts.count or counts.foreign:
+                log(f"bee {node.bee}", f"{node.ended}; {going} ({counts.count} messages "
+                                       f"rejected, {counts.foreign} of other runs ignored)")
+
+    observations = {id(n.sub_observation) for n in nodes}
     code = follow_world(nodes, who, world_gone,
                         joined=lambda: all(n.policy is not None for n in nodes),
                         startup_timeout=args.startup_timeout,
                         done=lambda: all(n.ended is not None for n in nodes),
-                        quietly=lambda: all(n.ended != _why(n.bee, "over") for n in nodes))
-    for node in nodes:
-        if node.ended is not None:
-            counts = node.rejections
-            if node.ended != _why(node.bee, "over") or counts.count or counts.foreign:
-                log(f"bee {node.bee}", f"{node.ended}; exiting ({counts.count} messages "
-                                       f"rejected, {counts.foreign} of other runs ignored)")
+                        quietly=failed_mid_episode,
+                        on_done=farewell, keep=lambda entity: id(entity) in observations,
+                        world_over=world_over)
     ended = [n.exit_code for n in nodes if n.ended is not None]
+    if len(ended) < len(nodes):  # the world went first: farewell was not said
+        farewell()
     return max(ended) if len(ended) == len(nodes) else code
 
 

@@ -50,7 +50,7 @@ def spin_until(executor, done: Callable[[], bool], timeout: float, tick: float =
     return True
 
 
-def exit_within(seconds: float, code: int, who: str) -> None:
+def exit_within(seconds: float, code: int, who: str) -> Callable[[], None]:
     """Exit with `code` after `seconds` even if the DDS teardown that follows hangs.
 
     Fast DDS can deadlock while a participant goes away: a receive thread removing a departed
@@ -72,32 +72,53 @@ def exit_within(seconds: float, code: int, who: str) -> None:
     timer.start()
     faulthandler.dump_traceback_later(seconds + 2.0, exit=True)
 
+    def disarm() -> None:
+        timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
+    return disarm
 
-def leave_quietly(nodes: list) -> None:
-    """Leave a world that plays on without a burst of goodbyes.
 
-    An agent whose bee failed tears down mid-episode. All at once, its teardown (every peer
-    handling the goodbyes of its two dozen DDS endpoints) made the next step's actions late at
-    `--rate 50` on 2 cores: 10-34 late actions in 2,000 steps with 3 failures, 0 when the
-    process did not exit (docs/ros.md). So its publishers, subscriptions and services go one
-    at a time, LEAVE_GAP_S apart, in LEAVE_S at most for the whole process; destroy_node does
-    the rest. The first waits a gap too: the step the bee failed in is the one where every
-    other agent meets its orphans and claims, and a goodbye there still made it late. (Idle
-    priority as well starved the teardown of a busy machine's past exit_within's timers,
-    which then exited with status 1.)"""
+def leave_quietly(executor, nodes: list,
+                  keep: Callable[[object], bool] = lambda entity: False) -> bool:
+    """Leave a world that plays on without a burst of goodbyes; False if stopped meanwhile.
+
+    An agent whose bee failed leaves mid-episode. All at once, its endpoints' goodbyes (every
+    peer's DDS handling each one) made the next step's actions late at `--rate 50` on 2
+    cores: 10-34 late actions in 2,000 steps with 3 failures (docs/ros.md). So its
+    publishers, subscriptions and services go one at a time, LEAVE_GAP_S apart, in LEAVE_S at
+    most for the whole process, the first after a gap too: the step the bee failed in is the
+    one where every other agent meets its orphans and claims. Each goes when it is said
+    goodbye to only because the executor spins once after it: the EventsExecutor holds a
+    destroyed entity until it spins, and without that spin every goodbye went out at once
+    with the participant. The entities `keep` picks stay, for `linger`."""
     goodbyes = []
     for node in nodes:
-        keep = getattr(node, "_parameter_event_publisher", None)  # destroy_node drops it
-        goodbyes += ([(node.destroy_publisher, p) for p in node.publishers if p is not keep]
+        own = getattr(node, "_parameter_event_publisher", None)  # destroy_node drops it
+        goodbyes += ([(node.destroy_publisher, p) for p in node.publishers if p is not own]
                      + [(node.destroy_subscription, s) for s in node.subscriptions]
                      + [(node.destroy_service, s) for s in node.services])
+    goodbyes = [(destroy, entity) for destroy, entity in goodbyes if not keep(entity)]
     gap = min(LEAVE_GAP_S, LEAVE_S / max(1, len(goodbyes)))
     try:
         for destroy, entity in goodbyes:
             time.sleep(gap)
             destroy(entity)
+            executor.spin_once(timeout_sec=0)  # it leaves DDS once the executor lets it go
     except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
-        return
+        return False
+    return True
+
+
+def linger(executor, world_gone: Callable[[], bool], tick: float = 0.25) -> None:
+    """Keep a process that has left the graph until the world is gone (or a signal ends it:
+    the world reaps what it started at its end).
+
+    What is left of it is its DDS participant, with what `leave_quietly` kept to hear the
+    world's end. A participant leaving mid-episode costs every peer's DDS its removal at
+    once: at `--rate 50` the step then was among a run's slowest, and late in some runs;
+    lingering, it is not (docs/ros.md, the lockstep protocol)."""
+    while rclpy.ok() and not world_gone():
+        executor.spin_once(timeout_sec=tick)
 
 
 class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts():`
@@ -187,23 +208,35 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                  startup_timeout: float, tick: float = 0.05,
                  on_tick: Callable[[], None] | None = None,
                  done: Callable[[], bool] = lambda: False,
-                 quietly: Callable[[], bool] = lambda: False) -> int:
+                 quietly: Callable[[], bool] = lambda: False,
+                 on_done: Callable[[], None] = lambda: None,
+                 keep: Callable[[object], bool] = lambda entity: False,
+                 world_over: Callable[[], bool] = lambda: True) -> int:
     """Spin a process that follows the world: exit 0 once the world is gone (or `done()`, the
-    caller says why), 1 if it never came. Agents and the retask node leave by themselves;
-    nothing has to reap them. `node` may be a list: the nodes of several bees. A process
-    done while `quietly()` (its bees failed; the world plays on) leaves with leave_quietly."""
+    caller says why, and `on_done()` says it), 1 if it never came. Agents and the retask node
+    leave by themselves; nothing has to reap them. `node` may be a list: the nodes of several
+    bees. A process done while `quietly()` (its bees failed; the world plays on) leaves the
+    graph with leave_quietly, all but what `keep` picks, and lingers until `world_over()`."""
     nodes = node if isinstance(node, list) else [node]
     executor = make_executor(*nodes)
     started = time.monotonic()
     code = 0
-    quiet = False
+
+    def status() -> int:
+        return max(code, *(getattr(n, "exit_code", 0) for n in nodes))
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=tick)
             if on_tick is not None:
                 on_tick()
             if done():
-                quiet = quietly()
+                on_done()
+                if quietly():
+                    disarm = exit_within(LEAVE_S + TEARDOWN_S, status(), who)
+                    left = leave_quietly(executor, nodes, keep)
+                    disarm()
+                    if left:
+                        linger(executor, world_over)
                 break
             if world_gone():
                 log(who, "the world is gone; exiting")
@@ -213,9 +246,7 @@ def follow_world(node, who: str, world_gone: Callable[[], bool], joined: Callabl
                 code = 1
                 break
     finally:
-        exit_within(TEARDOWN_S, max(code, *(getattr(n, "exit_code", 0) for n in nodes)), who)
-        if quiet:
-            leave_quietly(nodes)
+        exit_within(TEARDOWN_S, status(), who)
         for n in nodes:
             n.destroy_node()
     return code
