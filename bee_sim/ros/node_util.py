@@ -61,7 +61,8 @@ def exit_within(seconds: float, code: int, who: str) -> Callable[[], None]:
 
     The hang can hold the GIL (rclpy's `destroy_node` blocks inside C++), and then no Python
     thread runs: 2 s later faulthandler's own C thread dumps the stacks and exits with status 1
-    instead."""
+    instead. Returns what disarms both, for a teardown the process outlives (the goodbyes of
+    `leave_quietly`, then `linger`)."""
     def leave() -> None:
         log(who, f"the DDS teardown has hung for {seconds:.0f} s (a Fast DDS deadlock); "
                  f"exiting anyway")
