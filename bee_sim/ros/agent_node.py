@@ -344,15 +344,16 @@ def _play(nodes: list[AgentNode], who: str, args: argparse.Namespace) -> int:
         return all(n.ended != _why(n.bee, "over") and n.last_step >= 0 for n in nodes)
 
     def farewell() -> None:
-        going = ("leaving (the process ends with the episode)" if failed_mid_episode()
-                 else "exiting")
+        going, then = (("leaving", "; the process stays until the episode ends")
+                       if failed_mid_episode() else ("exiting", ""))
         for node in nodes:
             counts = node.rejections
             if node.ended is None:
                 continue
             if node.ended != _why(node.bee, "over") or counts.count or counts.foreign:
                 log(f"bee {node.bee}", f"{node.ended}; {going} ({counts.count} messages "
-                                       f"rejected, {counts.foreign} of other runs ignored)")
+                                       f"rejected, {counts.foreign} of other runs ignored)"
+                                       f"{then}")
 
     observations = {id(n.sub_observation) for n in nodes}
     code = follow_world(nodes, who, world_gone,
