@@ -453,6 +453,36 @@ def test_a_failed_bees_agent_leaves_the_graph_and_its_process_ends_with_the_worl
             os.kill(p, signal.SIGKILL)
 
 
+def test_a_lingering_process_reaped_keeps_its_status():
+    """The world reaps a lingering agent with SIGTERM at the episode's end; the agent of a bee
+    the world declared lost still exits 1, not 0 (run_main's quiet end of a shutdown)."""
+    hold = """
+import sys
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+from bee_sim.ros import node_util as nu
+rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)
+node = rclpy.create_node("lingerer")
+
+def body():  # as an agent's main: its bee was declared lost, so its status is 1
+    print("lingering", flush=True)
+    nu.linger(nu.make_executor(node), lambda: False)
+    return 1
+
+sys.exit(nu.run_main(body))
+"""
+    proc = subprocess.Popen([sys.executable, "-c", hold], env=ros_env(), stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert proc.stdout.readline().strip() == "lingering"
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def test_a_process_leaving_mid_episode_says_goodbye_one_entity_at_a_time():
     """An agent whose bee failed leaves a world that plays on: its endpoints leave DDS one at
     a time, each when it is said goodbye to (the executor holds a destroyed entity until it

@@ -117,9 +117,13 @@ def linger(executor, world_gone: Callable[[], bool], tick: float = 0.25) -> None
     What is left of it is its DDS participant, with what `leave_quietly` kept to hear the
     world's end. A participant leaving mid-episode costs every peer's DDS its removal at
     once: at `--rate 50` the step then was among a run's slowest, and late in some runs;
-    lingering, it is not (docs/ros.md, the lockstep protocol)."""
-    while rclpy.ok() and not world_gone():
-        executor.spin_once(timeout_sec=tick)
+    lingering, it is not (docs/ros.md, the lockstep protocol). Reaped, it keeps the status
+    its bees' ends gave it (1 for a bee the world declared lost)."""
+    try:
+        while rclpy.ok() and not world_gone():
+            executor.spin_once(timeout_sec=tick)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
 
 
 class held_interrupts:  # noqa: N801 - used as a function: `with held_interrupts():`
