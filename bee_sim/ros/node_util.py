@@ -103,9 +103,11 @@ def leave_quietly(executor, nodes: list,
     try:
         for destroy, entity in goodbyes:
             time.sleep(gap)
+            if not rclpy.ok():  # stopped meanwhile (the world reaps at its end): no pauses
+                return False
             destroy(entity)
             executor.spin_once(timeout_sec=0)  # it leaves DDS once the executor lets it go
-    except KeyboardInterrupt:  # stopped meanwhile (the world reaps at its end): no pauses
+    except (KeyboardInterrupt, ExternalShutdownException):
         return False
     return True
 
