@@ -453,11 +453,7 @@ def test_a_failed_bees_agent_leaves_the_graph_and_its_process_ends_with_the_worl
             os.kill(p, signal.SIGKILL)
 
 
-@pytest.mark.parametrize("signal_", [signal.SIGTERM, signal.SIGINT])
-def test_a_process_stopped_while_leaving_keeps_its_status(signal_):
-    """Reaped (SIGTERM) or stopped (Ctrl-C) in the middle of its goodbyes, a leaving agent
-    stops saying them and exits with its bees' status, without a traceback."""
-    hold = """
+STOPPED = """
 import sys
 import rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -469,52 +465,35 @@ for i in range(30):
     node.create_publisher(String, f"t{i}", 10)
 executor = nu.make_executor(node)
 
-def body():
-    print("leaving", flush=True)
-    print(nu.leave_quietly(executor, [node]), flush=True)
+def body():  # as an agent's main: its bee was declared lost, so its status is 1
+    print("started", flush=True)
+    if sys.argv[1] == "leave":
+        print(nu.leave_quietly(executor, [node]), flush=True)
+    else:
+        nu.linger(executor, lambda: False)
     return 1
 
 sys.exit(nu.run_main(body))
 """
-    proc = subprocess.Popen([sys.executable, "-c", hold], env=ros_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("stage, signal_", [("leave", signal.SIGTERM), ("leave", signal.SIGINT),
+                                            ("linger", signal.SIGTERM)])
+def test_a_process_stopped_while_leaving_keeps_its_status(stage, signal_):
+    """Reaped (SIGTERM: the world reaps a lingering agent at the episode's end) or stopped
+    (Ctrl-C) in the middle of its goodbyes or while it lingers, a leaving agent exits with its
+    bees' status (1 for a bee the world declared lost), not run_main's 0 for a shutdown, and
+    without a traceback; stopped in its goodbyes, it says no more of them."""
+    proc = subprocess.Popen([sys.executable, "-c", STOPPED, stage], env=ros_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert proc.stdout.readline().strip() == "leaving"
+        assert proc.stdout.readline().strip() == "started"
         time.sleep(0.4)  # a few goodbyes of 36, 50 ms apart
         proc.send_signal(signal_)
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 1, err
-        assert out.strip() == "False" and "Traceback" not in err, (out, err)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-
-
-def test_a_lingering_process_reaped_keeps_its_status():
-    """The world reaps a lingering agent with SIGTERM at the episode's end; the agent of a bee
-    the world declared lost still exits 1, not 0 (run_main's quiet end of a shutdown)."""
-    hold = """
-import sys
-import rclpy
-from rclpy.signals import SignalHandlerOptions
-from bee_sim.ros import node_util as nu
-rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)
-node = rclpy.create_node("lingerer")
-
-def body():  # as an agent's main: its bee was declared lost, so its status is 1
-    print("lingering", flush=True)
-    nu.linger(nu.make_executor(node), lambda: False)
-    return 1
-
-sys.exit(nu.run_main(body))
-"""
-    proc = subprocess.Popen([sys.executable, "-c", hold], env=ros_env(), stdout=subprocess.PIPE,
-                            text=True)
-    try:
-        assert proc.stdout.readline().strip() == "lingering"
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) == 1
+        if stage == "leave":
+            assert out.strip() == "False" and "Traceback" not in err, (out, err)
     finally:
         if proc.poll() is None:
             proc.kill()
