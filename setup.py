@@ -23,6 +23,7 @@ setup(
     version="0.1.0",
     packages=[PACKAGE, f"{PACKAGE}.core", f"{PACKAGE}.ros", f"{PACKAGE}.milp",
               f"{PACKAGE}.study", "bee_agents", "bee_retask"],
+    package_data={f"{PACKAGE}.ros": ["fastdds_announce.xml"]},  # discovery.ANNOUNCE_PROFILE
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -50,8 +50,9 @@ in < 3 s and deciding in <= 1 ms p99; and --rate 50 with learned agents over 2,0
 (issue 11) and its agents run a policy: the ping-pong does neither, so the ratios include
 that cost.
 
-Both run over the service's transport: UDP only, unless FASTDDS_BUILTIN_TRANSPORTS or a Fast
-DDS profile says otherwise (bee_sim.ros.discovery.default_transport; docs/ros.md, "Transport").
+Both run over the service's Fast DDS settings: UDP only, and the service's announcement
+profile, unless FASTDDS_BUILTIN_TRANSPORTS or a Fast DDS profile says otherwise
+(bee_sim.ros.discovery.fast_dds_defaults; docs/ros.md, "Transport").
 With shared memory chosen, anything that deletes /dev/shm/fastrtps_* files by pattern while the
 bench runs breaks its live runs; run it in a private /dev/shm then:
 `unshare -m sh -c 'mount --make-rprivate /; mount -t tmpfs tmpfs /dev/shm; python bench/...'`.
@@ -81,7 +82,7 @@ from rclpy.experimental import EventsExecutor
 from bee_interfaces.msg import BeeAction, BeeObservation
 from bee_sim.config import load_config
 from bee_sim.core import BeeFeature, FlowerFeature, n_actions
-from bee_sim.ros.discovery import default_transport
+from bee_sim.ros.discovery import fast_dds_defaults
 from bee_sim.ros.topics import LOCKSTEP
 
 N_PEERS = 10
@@ -498,7 +499,7 @@ def main() -> None:
     if args.role == "hub":
         sys.exit(run_hub(args.steps, args.out))
 
-    default_transport()  # the service's own choice, for the ping-pong as well
+    fast_dds_defaults()  # the service's own choices, for the ping-pong as well
     cfg = load_config(None)
     if cfg.env.bees != N_PEERS:
         sys.exit(f"bench_service: the default config has {cfg.env.bees} bees, expected {N_PEERS}")

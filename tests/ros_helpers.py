@@ -47,7 +47,7 @@ def ros_env(**extra: str) -> dict[str, str]:
     one first (the ROS 2 docs, "The ROS_DOMAIN_ID").
 
     The service's processes talk over UDP alone unless told otherwise
-    (bee_sim.ros.discovery.default_transport), so a process killed with SIGKILL leaves no Fast
+    (bee_sim.ros.discovery.fast_dds_defaults), so a process killed with SIGKILL leaves no Fast
     DDS files in /dev/shm and there is nothing to clean up (deleting shared-memory files by
     pattern would break other live runs on this machine). Tests that kill processes still
     say FASTDDS_BUILTIN_TRANSPORTS=UDPv4 themselves: they depend on it.

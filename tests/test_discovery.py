@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import time
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -16,7 +17,12 @@ from ros_helpers import ros_env, stop, world_cmd
 from bee_sim.config import load_config
 from bee_sim.episode import run_episode
 from bee_sim.policies import make_policy
-from bee_sim.ros.discovery import DiscoveryServer, default_transport, domain_warning
+from bee_sim.ros.discovery import (
+    ANNOUNCE_PROFILE,
+    DiscoveryServer,
+    domain_warning,
+    fast_dds_defaults,
+)
 
 
 def _port(env: dict[str, str]) -> int:
@@ -26,15 +32,41 @@ def _port(env: dict[str, str]) -> int:
 
 # ---------------------------------------------------------------------- the pieces
 
-def test_the_transport_is_udp_unless_one_was_chosen():
+def test_the_defaults_are_udp_and_the_announcement_profile_unless_the_user_chose():
+    ours = str(ANNOUNCE_PROFILE)
     env = {"PATH": "/bin"}
-    assert default_transport(env) == "UDPv4"
-    assert env == {"PATH": "/bin", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
-    for chosen in ({"FASTDDS_BUILTIN_TRANSPORTS": "SHM"},
-                   {"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"},
-                   {"FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"}):
+    assert fast_dds_defaults(env) == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+                                      "FASTRTPS_DEFAULT_PROFILES_FILE": ours}
+    assert env == {"PATH": "/bin", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+                   "FASTRTPS_DEFAULT_PROFILES_FILE": ours}
+    assert fast_dds_defaults(env) == {}, "a second call (a child process) changes nothing"
+    for chosen, sets in (
+            ({"FASTDDS_BUILTIN_TRANSPORTS": "SHM"}, {"FASTRTPS_DEFAULT_PROFILES_FILE": ours}),
+            ({"ROS_DISCOVERY_SERVER": "127.0.0.1:11811"}, {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}),
+            ({"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}, {}),
+            ({"FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"}, {})):
         env = dict(chosen)
-        assert default_transport(env) is None and env == chosen, chosen
+        assert fast_dds_defaults(env) == sets and env == {**chosen, **sets}, chosen
+    env = {}
+    assert fast_dds_defaults(env, announce=False) == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+
+
+def test_the_announcement_profile_is_a_default_participant_profile():
+    """Fast DDS ignores a profile file it cannot parse, with only a log line: check its shape."""
+    root = ET.parse(ANNOUNCE_PROFILE).getroot()
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    participant = root.find("p:participant", ns)
+    assert participant is not None and participant.get("is_default_profile") == "true"
+    found = participant.find("p:rtps/p:builtin/p:discovery_config", ns)
+    assert found is not None, "the settings must be under rtps/builtin/discovery_config"
+    assert found.findtext("p:leaseAnnouncement/p:sec", namespaces=ns) == "1"
+    assert found.findtext("p:initialAnnouncements/p:count", namespaces=ns) == "10"
+    node = subprocess.run(
+        ["python", "-c", "import rclpy; rclpy.init(); rclpy.create_node('announce_check')"],
+        env=ros_env(FASTRTPS_DEFAULT_PROFILES_FILE=str(ANNOUNCE_PROFILE)),
+        capture_output=True, text=True, timeout=60, check=False)
+    assert node.returncode == 0 and "XMLPARSER" not in node.stderr, \
+        f"Fast DDS did not take the profile:\n{node.stderr[-2000:]}"
 
 
 def test_the_server_address_parses_or_says_what_is_wrong():

@@ -194,11 +194,12 @@ class AgentNode(Node):
         if problem is not None:
             self.rejections(self.bee, "a malformed orphan list", problem)
             return
+        first = not self.boards  # the first list: say hello now, not at the next tick
         self.boards[int(msg.step)] = OrphanBoard(int(msg.step), list(msg.orphans), self.cfg,
                                                  self.grid, self.horizon)
         for old in sorted(self.boards)[:-4]:
             del self.boards[old]
-        if len(self.boards) == 1 and self.last_step < 0:
+        if first and self.last_step < 0:
             self.say_hello()
         if self.waiting is not None and int(self.waiting.orphans_step) in self.boards:
             waiting, self.waiting = self.waiting, None

@@ -1,5 +1,6 @@
-"""How the run's processes find each other: over UDP unless told otherwise, a world that hosts
-its run's Fast DDS discovery server (`world --discovery-server`), and a warning for a domain
+"""How the run's processes find each other: over UDP unless told otherwise, with participants
+that announce themselves often while a run starts, a world that hosts its run's Fast DDS
+discovery server (`world --discovery-server`), and a warning for a domain
 whose ports are not safe.
 
 Why: with ROS 2's default discovery every participant announces itself, and every one of its
@@ -28,6 +29,7 @@ DEFAULT_PORT = 11811  # Fast DDS's default discovery server port
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 TRANSPORT_VARIABLE = "FASTDDS_BUILTIN_TRANSPORTS"
 FAST_DDS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+ANNOUNCE_PROFILE = Path(__file__).with_name("fastdds_announce.xml")
 SAFE_DOMAINS = 101  # 7400 + 250 x domain and up stays below Linux's ephemeral ports (32768)
 
 _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -49,22 +51,33 @@ _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
-def default_transport(env: dict[str, str] | None = None) -> str | None:
-    """UDP only (`FASTDDS_BUILTIN_TRANSPORTS=UDPv4`) for this process, and so for the processes
-    it starts, unless a transport or a Fast DDS profile was chosen. Call it before rclpy.init.
-    Returns what it set, or None when it left the choice alone.
+def fast_dds_defaults(env: dict[str, str] | None = None, *, announce: bool = True
+                      ) -> dict[str, str]:
+    """The service's Fast DDS settings for this process, and so for the processes it starts,
+    wherever the user chose nothing. Call it before rclpy.init. Returns what it set.
 
-    Why: under start-up load, Fast DDS 2.14's shared-memory transport can unlink the port a
-    starting process listens on; that process then hears nothing, for good, while everyone
-    hears it (an agent with no hello after 60 s). Loops of a 10-agent world at 2 to 4 times
-    the test suite's load failed 6 of 185 runs over shared memory and 0 of 307 over UDP alone,
-    which costs the lockstep nothing measurable (docs/ros.md, "Transport").
+    - UDP only (`FASTDDS_BUILTIN_TRANSPORTS=UDPv4`) unless a transport or a Fast DDS profile
+      was chosen. Why: under start-up load, Fast DDS 2.14's shared-memory transport can unlink
+      the port a starting process listens on; that process then hears nothing, for good, while
+      everyone hears it (an agent with no hello after 60 s). Loops of a 10-agent world at 2 to
+      4 times the test suite's load failed 6 of 185 runs over shared memory and 0 of 307 over
+      UDP alone, which costs the lockstep nothing measurable (docs/ros.md, "Transport").
+    - With `announce`, and unless a profile or a discovery server was chosen, the profile
+      ANNOUNCE_PROFILE (`FASTRTPS_DEFAULT_PROFILES_FILE`, the name Fast DDS 2.14 reads): each
+      participant announces itself more often while the run starts, so that one started
+      after another's first announcements is found in a second, not three. A world that hosts
+      the discovery server passes `announce=False`: its own profile comes next.
     """
     env = os.environ if env is None else env
-    if env.get(TRANSPORT_VARIABLE) or any(env.get(name) for name in PROFILE_VARIABLES):
-        return None
-    env[TRANSPORT_VARIABLE] = "UDPv4"
-    return "UDPv4"
+    chosen: dict[str, str] = {}
+    profile = any(env.get(name) for name in PROFILE_VARIABLES)
+    if not profile and not env.get(TRANSPORT_VARIABLE):
+        chosen[TRANSPORT_VARIABLE] = "UDPv4"
+    if announce and not profile and not env.get("ROS_DISCOVERY_SERVER") \
+            and ANNOUNCE_PROFILE.is_file():
+        chosen[PROFILE_VARIABLES[0]] = str(ANNOUNCE_PROFILE)
+    env.update(chosen)
+    return chosen
 
 
 @dataclass(frozen=True)

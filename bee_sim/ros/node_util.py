@@ -14,7 +14,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 
-from .discovery import default_transport
+from .discovery import fast_dds_defaults
 
 TEARDOWN_S = 10.0  # the longest a finished process waits for its DDS teardown
 LEAVE_GAP_S = 0.05  # leaving mid-episode: the pause after each DDS entity's goodbye
@@ -22,8 +22,9 @@ LEAVE_S = 2.0       # and the longest all of a process's pauses take
 
 
 def init_ros(args: list[str] | None = None, **kwargs) -> None:
-    """rclpy.init over the service's transport: UDP unless the user chose (default_transport)."""
-    default_transport()
+    """rclpy.init over the service's Fast DDS settings, where the user chose none
+    (fast_dds_defaults)."""
+    fast_dds_defaults()
     rclpy.init(args=args, **kwargs)
 
 

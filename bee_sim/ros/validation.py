@@ -12,14 +12,16 @@ step is only late.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from bee_sim.core import HARVEST, World
 
 from . import topics
 from .auth import Credentials, verify
-from .peers import Peers
-from .record_hook import RecordHook
+
+if TYPE_CHECKING:  # the world's Inbox only: an agent process need not import the recorder
+    from .peers import Peers
+    from .record_hook import RecordHook
 
 
 class Rejection(NamedTuple):

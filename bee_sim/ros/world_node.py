@@ -412,8 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     warning = discovery.domain_warning()
     if warning:
         log("world", warning)
-    discovery.default_transport()  # first: a profile of our own below is not the user's
     server = args.discovery_server
+    # first: a profile of our own below is not the user's
+    discovery.fast_dds_defaults(announce=server is None)
     try:  # before init_ros: the participant reads its profile when it is made
         profile = server.host_here() if server is not None else None
     except ValueError as exc:
