@@ -28,8 +28,10 @@ meet), else each kind in a domain of its own that this bench picks:
      (topics.LOCKSTEP), same executor style (EventsExecutor driven by spin_once), same steps.
 2. service_no_markers, once: the world with `bee_sim.ros.markers.grid_markers` patched, in
    this bench's launcher only, to return an empty MarkerArray: what the markers cost.
-3. realtime_learned (`--realtime-steps`, default 2000; 0 skips it): the world at `--rate`
-   (default 50 Hz) with hdrl agents; its late actions, and the steps they were late at.
+3. realtime_greedy, then realtime_learned (`--realtime-steps`, default 2000; 0 skips them):
+   the world at `--rate` (default 50 Hz) with greedy agents, then with hdrl agents; their
+   late actions, and the steps they were late at. The goal is the learned run's; the greedy
+   one beside it tells a host too busy for the rate from learned agents too slow for it.
 
 `--learned-against FILE` adds a fourth run to each round, service_learned_against: hdrl
 agents acting from FILE (another export of the policy, an older one for instance), and
@@ -506,7 +508,7 @@ def main() -> None:
     if shutil.which("ros2") is None:
         sys.exit("bench_service: ros2 is not on PATH: source install/setup.bash first")
     kinds = KINDS + (["service_learned_against"] if args.learned_against else [])
-    domain = domains(len(kinds) + 2)
+    domain = domains(len(kinds) + 3)
     world_args = ["--no-record", "--quiet", "--seed", str(args.seed), "--horizon",
                   str(args.horizon)]
     world = ["ros2", "run", "bee_sim", "world", *world_args]
@@ -541,12 +543,16 @@ def main() -> None:
                       f"{out[f'{kind}_steps_per_s']} steps/s", file=sys.stderr, flush=True)
         nm, _ = service("service_no_markers", [sys.executable, "-c", NO_MARKERS, *world_args],
                         domain[len(kinds)], tmp)
+        rt: dict = {}
         if args.realtime_steps:
             realtime = ["ros2", "run", "bee_sim", "world", "--no-record", "--quiet", "--seed",
                         str(args.seed), "--horizon", str(args.realtime_steps), "--rate",
-                        str(args.rate), "--policy", "hdrl"]
-            rt, _ = service("realtime_learned", realtime, domain[len(kinds) + 1], tmp)
-            commands["realtime_learned"] = " ".join(realtime)
+                        str(args.rate), "--policy"]
+            for k, (prefix, policy) in enumerate([("realtime_greedy", "greedy"),
+                                                  ("realtime_learned", "hdrl")]):
+                out, _ = service(prefix, [*realtime, policy], domain[len(kinds) + 1 + k], tmp)
+                rt.update(out)
+                commands[prefix] = " ".join([*realtime, policy])
     for rounds in runs.values():  # the median of each figure over the rounds; lists by round
         result.update({k: [x[k] for x in rounds] if isinstance(rounds[0][k], list)
                        else round(float(np.median([x[k] for x in rounds])), 3)
