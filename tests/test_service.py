@@ -484,7 +484,9 @@ def test_a_process_stopped_while_leaving_keeps_its_status(stage, signal_):
     (Ctrl-C) in the middle of its goodbyes or while it lingers, a leaving agent exits with its
     bees' status (1 for a bee the world declared lost), not run_main's 0 for a shutdown, and
     without a traceback; stopped in its goodbyes, it says no more of them."""
-    proc = subprocess.Popen([sys.executable, "-c", STOPPED, stage], env=ros_env(),
+    # UDP only: a participant stopped by a signal leaves no Fast DDS files in /dev/shm
+    proc = subprocess.Popen([sys.executable, "-c", STOPPED, stage],
+                            env=ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "started"
@@ -541,7 +543,8 @@ for node in nodes:
 rclpy.try_shutdown(); os._exit(0)
 """
     for n in (1, 4):
-        done = subprocess.run([sys.executable, "-c", leave, str(n)], env=ros_env(),
+        done = subprocess.run([sys.executable, "-c", leave, str(n)],  # it ends in os._exit:
+                              env=ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),  # no /dev/shm
                               check=False, capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr
         out = json.loads(done.stdout.splitlines()[-1])
