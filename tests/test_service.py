@@ -144,8 +144,10 @@ def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
 def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
     env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
     summary = tmp_path / "s.json"
+    # 50 Hz, so that only the killed agent is late: at 100 Hz a loaded CI machine made the
+    # live bees late too (3 of them, once in many runs)
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "1", "--horizon", "400",
-                                      "--set", "failures.fraction=0.0", "--rate", "100",
+                                      "--set", "failures.fraction=0.0", "--rate", "50",
                                       "--no-record", "--summary-json", str(summary), "--quiet"),
                             env=env, stderr=subprocess.PIPE, text=True)
     try:
