@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from xml.etree import ElementTree as ET
 
@@ -62,7 +63,7 @@ def test_the_announcement_profile_is_a_default_participant_profile():
     assert found.findtext("p:leaseAnnouncement/p:sec", namespaces=ns) == "1"
     assert found.findtext("p:initialAnnouncements/p:count", namespaces=ns) == "10"
     node = subprocess.run(
-        ["python", "-c", "import rclpy; rclpy.init(); rclpy.create_node('announce_check')"],
+        [sys.executable, "-c", "import rclpy; rclpy.init(); rclpy.create_node('announce_check')"],
         env=ros_env(FASTRTPS_DEFAULT_PROFILES_FILE=str(ANNOUNCE_PROFILE)),
         capture_output=True, text=True, timeout=60, check=False)
     assert node.returncode == 0 and "XMLPARSER" not in node.stderr, \

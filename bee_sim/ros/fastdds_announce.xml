@@ -4,7 +4,7 @@
      (Fast DDS's defaults: 5 times 0.1 s apart, then every 3 s). A run's processes start over
      2-3 s, and a participant missed by the first announcements was found only at its next one,
      3 s later: 10 agents were ready 5.5-7.6 s after the world began waiting, 4.3-4.8 s with
-     this profile (docs/ros.md, "Transport"). Everything else is Fast DDS's default. -->
+     this profile (docs/ros.md, "Announcements"). Everything else is Fast DDS's default. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="bee_sim_announce" is_default_profile="true">
     <rtps>
