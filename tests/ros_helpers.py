@@ -46,14 +46,15 @@ def ros_env(**extra: str) -> dict[str, str]:
     and up) in Linux's ephemeral range (32768-60999), where any socket on the machine may hold
     one first (the ROS 2 docs, "The ROS_DOMAIN_ID").
 
-    The service's processes talk over UDP alone unless told otherwise
-    (bee_sim.ros.discovery.fast_dds_defaults), so a process killed with SIGKILL leaves no Fast
-    DDS files in /dev/shm and there is nothing to clean up (deleting shared-memory files by
-    pattern would break other live runs on this machine). Tests that kill processes still
-    say FASTDDS_BUILTIN_TRANSPORTS=UDPv4 themselves: they depend on it.
+    UDP alone (FASTDDS_BUILTIN_TRANSPORTS=UDPv4), as the service's own processes choose for
+    themselves (bee_sim.ros.discovery.fast_dds_defaults), unless `extra` says otherwise: so a
+    process a test starts with plain rclpy, and then kills or ends with os._exit, leaves no Fast
+    DDS files in /dev/shm either, and there is nothing to clean up (deleting shared-memory files
+    by pattern would break other live runs on this machine).
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(_reserve_domain()), PYTHONUNBUFFERED="1",
-               **extra)
+               FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env.update(extra)
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 

@@ -166,13 +166,13 @@ def _by_hand(tmp_path, env: dict[str, str], clients: dict[str, str], timeout: st
 
 
 def test_processes_started_by_hand_join_with_the_variable_and_only_with_it(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     address = f"127.0.0.1:{_port(env)}"
     code, stderr = _by_hand(tmp_path, env, {"ROS_DISCOVERY_SERVER": address}, "40")
     assert code == 0, stderr[-3000:]
 
     # the same processes, plain: the server takes no part in multicast discovery
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     code, stderr = _by_hand(tmp_path / "plain", env, {}, "8")
     assert code == 1, stderr[-3000:]
     assert "no hello from agents [0, 1, 2, 3] and the retask node" in stderr

@@ -156,7 +156,7 @@ def net():
 
 
 def netns_env() -> dict[str, str]:
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # ros_env drops ROS_LOCALHOST_ONLY
+    env = ros_env()  # UDP alone (shared memory does not cross namespaces), no ROS_LOCALHOST_ONLY
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
                 "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_DISCOVERY_SERVER"):
         env.pop(key, None)  # the defaults: multicast discovery on the subnet

@@ -287,16 +287,12 @@ def test_schedule_scales_the_recorded_spacing():
 
 # ---------------------------------------------------------------- play over ROS 2
 
-def _ros_env() -> dict[str, str]:
-    return ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")   # fast discovery, no /dev/shm files
-
-
 def _listen(bag: Path, qos: dict[str, QoSProfile], expected: dict[str, int], *args: str,
             monkeypatch) -> tuple[dict[str, list], int, str]:
     """Subscribe to `qos`'s topics in this process, replay `bag` in another one (its
     --wait-subscribers holds it until they are matched), and take messages until `expected`
     counts have come or 15 s have passed; returns (messages per topic, exit status, stderr)."""
-    env = _ros_env()
+    env = ros_env()
     for key in ("ROS_DOMAIN_ID", "FASTDDS_BUILTIN_TRANSPORTS"):
         monkeypatch.setenv(key, env[key])   # read by rclpy.init
     context = rclpy.Context()
@@ -366,7 +362,7 @@ def test_replay_names_the_messages_nobody_heard(recorded):
     failures = topics.FAILURES.name
     proc = subprocess.run(
         [sys.executable, "-m", "bee_sim.ros.replay_main", str(path), "--rate", "0",
-         "--topics", failures], env=_ros_env(), capture_output=True, text=True, timeout=60,
+         "--topics", failures], env=ros_env(), capture_output=True, text=True, timeout=60,
         check=False)
     assert proc.returncode == 0, proc.stderr
     assert (f"replay: warning: {counts[failures]} messages went out with no subscriber on "
@@ -377,7 +373,7 @@ def test_replay_stops_quietly_on_ctrl_c(recorded):
     path, _, _ = recorded
     proc = subprocess.Popen(
         [sys.executable, "-m", "bee_sim.ros.replay_main", str(path), "--rate", "0.01"],
-        env=_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = proc.stderr.readline()          # it is playing (4 s at this rate)
         assert first.startswith("replay: playing 142 messages"), first

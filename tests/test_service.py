@@ -116,7 +116,7 @@ def test_the_large_preset_plays_its_in_process_episode_with_few_processes(tmp_pa
 
 
 def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    env = ros_env()
     summary = tmp_path / "s.json"
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "1", "--horizon", "400",
                                       "--set", "failures.fraction=0.0", "--rate", "100",
@@ -142,7 +142,7 @@ def test_a_killed_process_of_several_bees_loses_exactly_its_bees(tmp_path):
 
 
 def test_a_killed_agent_is_lost_and_its_tasks_retasked(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    env = ros_env()
     summary = tmp_path / "s.json"
     # 50 Hz, so that only the killed agent is late: at 100 Hz a loaded CI machine made the
     # live bees late too (3 of them, once in many runs)
@@ -190,7 +190,7 @@ fi
 exec {shutil.which("ros2")} "$@"
 """)
     shim.chmod(0o755)
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     env["PATH"] = f"{shim.parent}:{env['PATH']}"
     result, stderr = run_world(tmp_path, "--config", "tiny", "--seed", "3", "--rejoin-after",
                                "6", "--no-record", env=env)
@@ -220,7 +220,7 @@ def test_a_lapsed_lease_is_not_a_gone_world_while_the_world_still_sends():
 
 
 def test_a_killed_world_takes_agents_and_retask_with_it(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    env = ros_env()
     run = tmp_path / "cut"          # a bag directory
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--horizon", "5000", "--rate", "50",
                                       "--record", str(run), "--quiet"),
@@ -287,7 +287,7 @@ def test_ros2_run_resolves_through_the_ament_index():
 def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
     """Started as a script's background job is (`world &`, `nohup`): with SIGINT ignored, which
     Python then leaves ignored unless the world takes it. It did not, and played on."""
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    env = ros_env()
     run = tmp_path / "run"          # a bag directory
     ignoring_sigint = ["sh", "-c", 'trap "" INT; exec "$@"', "sh"]   # exec keeps SIG_IGN
     proc = subprocess.Popen([*ignoring_sigint, *world_cmd(
@@ -319,7 +319,7 @@ def test_ctrl_c_leaves_a_complete_recording_and_no_processes(tmp_path):
 
 
 def test_without_the_retask_node_the_world_settles_claims_itself(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     summary = tmp_path / "s.json"
     # lockstep, and a horizon long enough that the first failure comes after the kill
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "3", "--horizon", "3000",
@@ -423,7 +423,7 @@ def test_a_failed_bees_agent_leaves_the_graph_and_its_process_ends_with_the_worl
     itself once the world is gone (the world killed), so a participant does not leave
     mid-episode (docs/ros.md). Seed 2 of tiny at T = 1000: bee 2 fails at step 117, bee 3
     at step 274."""
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # leaves nothing in /dev/shm
+    env = ros_env()
     proc = subprocess.Popen(world_cmd("--config", "tiny", "--seed", "2", "--horizon", "1000",
                                       "--rate", "50", "--no-record"),
                             env=env, stderr=subprocess.PIPE, text=True)
@@ -486,9 +486,7 @@ def test_a_process_stopped_while_leaving_keeps_its_status(stage, signal_):
     (Ctrl-C) in the middle of its goodbyes or while it lingers, a leaving agent exits with its
     bees' status (1 for a bee the world declared lost), not run_main's 0 for a shutdown, and
     without a traceback; stopped in its goodbyes, it says no more of them."""
-    # UDP only: a participant stopped by a signal leaves no Fast DDS files in /dev/shm
-    proc = subprocess.Popen([sys.executable, "-c", STOPPED, stage],
-                            env=ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),
+    proc = subprocess.Popen([sys.executable, "-c", STOPPED, stage], env=ros_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "started"
@@ -545,8 +543,7 @@ for node in nodes:
 rclpy.try_shutdown(); os._exit(0)
 """
     for n in (1, 4):
-        done = subprocess.run([sys.executable, "-c", leave, str(n)],  # it ends in os._exit:
-                              env=ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4"),  # no /dev/shm
+        done = subprocess.run([sys.executable, "-c", leave, str(n)], env=ros_env(),
                               check=False, capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr
         out = json.loads(done.stdout.splitlines()[-1])

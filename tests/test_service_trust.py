@@ -146,7 +146,9 @@ import sys, time
 import rclpy
 from bee_interfaces.msg import OrphanList
 from bee_sim.ros import topics
+from bee_sim.ros.discovery import fast_dds_defaults
 
+fast_dds_defaults()  # as another run's world would: found within a second, not three
 rclpy.init()
 node = rclpy.create_node("flood")
 pub = node.create_publisher(OrphanList, topics.ORPHANS.name, topics.ORPHANS.qos)
@@ -228,7 +230,7 @@ def test_two_worlds_in_one_domain_and_one_in_a_namespace_each_play_their_own(tmp
 
 
 def test_a_paused_agent_carries_on_or_is_lost_by_the_rules(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     proc, summary = _world(tmp_path, "p", "--config", "tiny", "--seed", "3", "--horizon",
                            "2500", "--lost-timeout", "3", env=env)
     try:
@@ -279,7 +281,7 @@ def test_a_key_file_others_can_read_is_refused(tmp_path):
 
 
 def test_a_world_whose_agents_all_die_does_not_claim_success(tmp_path):
-    env = ros_env(FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env()
     proc, summary = _world(tmp_path, "d", "--config", "tiny", "--seed", "3", "--horizon",
                            "3000", env=env)
     try:
