@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from bee_interfaces.msg import AgentHello, OrphanAssignment
@@ -39,6 +40,7 @@ from .node_util import PeerLiveliness, follow_world, init_ros, run_main, split_r
 from .validation import Gate, Rejections, check_claim
 
 CLAIM_STEPS_AHEAD = 2  # claims are kept for the open step and the next ones, no further
+STEPS_READ_S = 0.1    # how often the world's step records are read
 
 
 class RetaskNode(Node):
@@ -70,10 +72,37 @@ class RetaskNode(Node):
                                 (topics.CLAIM_WINDOW, self.on_window)):
             self.create_subscription(topic.msg_class(), topic.relative, callback, topic.qos)
         self.world = PeerLiveliness()  # on the world's step publisher
-        self.create_subscription(topics.STEPS.msg_class(), topics.STEPS.relative, self.on_step,
-                                 topics.STEPS.qos, event_callbacks=SubscriptionEventCallbacks(
-                                     liveliness=self.world.on_change))
+        # The world's step records come to a node of their own, read every STEPS_READ_S and
+        # when a claim seems ahead of the world, not as each record comes: waking for every
+        # step cost this node about an agent's CPU per step (docs/ros.md, "Where a step's time
+        # goes"). Its executor only ever waits for nothing (for the liveliness events); the
+        # records are taken from the reader's history as rclpy's executors take them.
+        self.steps_node = Node("retask_steps", context=self.context)
+        self.steps_sub = self.steps_node.create_subscription(
+            topics.STEPS.msg_class(), topics.STEPS.relative, self.on_step, topics.STEPS.qos,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self.world.on_change))
+        self.steps = SingleThreadedExecutor(context=self.context)
+        self.steps.add_node(self.steps_node)
+        self.steps_read_at = 0.0
         self.create_timer(0.5, self.say_hello)
+
+    def read_steps(self, now: bool = False) -> None:
+        """The step records that came since the last read, and any liveliness change, if
+        STEPS_READ_S has passed (or `now`); never waits."""
+        at = time.monotonic()
+        if not now and at - self.steps_read_at < STEPS_READ_S:
+            return
+        self.steps_read_at = at
+        self.steps.spin_once(timeout_sec=0.0)  # a liveliness change (or a record) if one came
+        sub = self.steps_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self.on_step(taken[0])
+
+    def destroy_node(self) -> None:
+        self.steps.shutdown(timeout_sec=0.0)
+        self.steps_node.destroy_node()
+        super().destroy_node()
 
     @property
     def joined(self) -> bool:
@@ -117,6 +146,8 @@ class RetaskNode(Node):
         if not msg.flowers:  # a claim of nothing: the agent's start-up handshake
             self.hears.add(bee)
             return
+        if msg.step > max(self.world_step, self.last_step) + CLAIM_STEPS_AHEAD:
+            self.read_steps(now=True)  # the world may be further on than was read
         now = max(self.world_step, self.last_step)
         if msg.step <= now:  # a settled step's claim again (an answer to a resend): only late
             return
@@ -172,6 +203,7 @@ class RetaskNode(Node):
         self.window = None
 
     def tick(self) -> None:
+        self.read_steps()
         if self.window is not None and time.monotonic() > self.window_deadline:
             self.try_settle(force=True)  # a claimer went silent: settle what we have
         self.report_rejections()
