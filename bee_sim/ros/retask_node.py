@@ -75,7 +75,7 @@ class RetaskNode(Node):
         # The world's step records come to a node of their own, read every STEPS_READ_S and
         # when a claim seems ahead of the world, not as each record comes: waking for every
         # step cost this node about an agent's CPU per step (docs/ros.md, "Where a step's time
-        # goes"). Its executor only ever waits for nothing (for the liveliness events); the
+        # goes"). That node's executor is spun without waiting, for its liveliness events; the
         # records are taken from the reader's history as rclpy's executors take them.
         self.steps_node = Node("retask_steps", context=self.context)
         self.steps_sub = self.steps_node.create_subscription(
